@@ -1,0 +1,5 @@
+"""``python -m anomon_forensics``."""
+
+from .cli import main
+
+main()

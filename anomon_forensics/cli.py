@@ -1,0 +1,155 @@
+"""The ``anomon-forensics`` command line.
+
+Thin on purpose: it parses options, calls the library and maps errors to exit codes
+(0 done, 1 incident found with ``--fail-on incident``, 2 bad input or usage). Library
+modules are imported inside the commands so that ``--help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import __version__
+
+app = typer.Typer(
+    name="anomon-forensics",
+    help="Forensic anomaly analysis of recorded drive logs (MCAP, ROS 1 bags, ROS 2 bags).",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+LogPath = Annotated[
+    Path, typer.Argument(help="An MCAP file, a ROS 1 .bag file or a ROS 2 bag folder.")
+]
+
+
+CameraTopic = Annotated[
+    str | None, typer.Option("--camera-topic", help="Camera topic (default: the only image topic).")
+]
+SteeringTopic = Annotated[
+    str | None,
+    typer.Option("--steering-topic", help="Steering topic (default: the only steering topic)."),
+]
+SteeringField = Annotated[
+    str | None,
+    typer.Option(
+        "--steering-field",
+        help="Dotted field path into the steering message, e.g. drive.steering_angle.",
+    ),
+]
+TimeSourceOption = Annotated[
+    str,
+    typer.Option(
+        "--time-source",
+        help="header: message header stamps where non-zero; log: the recorder's log times.",
+    ),
+]
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code)
+
+
+@contextmanager
+def _user_errors() -> Iterator[None]:
+    """Turn the library's input errors into one line on stderr and exit code 2."""
+    from .errors import ForensicsError
+
+    try:
+        yield
+    except ForensicsError as err:
+        raise _fail(str(err), err.exit_code) from None
+    except KeyboardInterrupt:
+        raise _fail("interrupted", 130) from None
+
+
+def _warn(lines: list[str]) -> None:
+    for line in lines:
+        typer.echo(f"warning: {line}", err=True)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"anomon-forensics {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
+    ] = False,
+) -> None:
+    """Forensic anomaly analysis of recorded drive logs."""
+
+
+@app.command("inspect")
+def inspect_command(
+    log: LogPath,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    align: Annotated[
+        bool,
+        typer.Option("--align", help="Also align camera and steering and report data quality."),
+    ] = False,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """List every topic with type, count, rate and time span, and the camera/steering picks.
+
+    With --align, also pick the camera and steering streams (or take the ones given), pair
+    every frame with the command in force and report the data quality.
+    """
+    from .inspection import alignment_summary, format_alignment, format_report, inspect_log
+
+    with _user_errors():
+        report = inspect_log(log)
+        aligned = (
+            alignment_summary(
+                log,
+                camera_topic=camera_topic,
+                steering_topic=steering_topic,
+                steering_field=steering_field,
+                time_source=time_source,
+            )
+            if align
+            else None
+        )
+    _warn(report.warnings)
+    if as_json:
+        info = report.as_dict()
+        if aligned is not None:
+            info["alignment"] = aligned
+        typer.echo(json.dumps(info, indent=2))
+    else:
+        typer.echo(format_report(report))
+        if aligned is not None:
+            typer.echo(format_alignment(aligned))
+
+
+def main() -> None:
+    """Console entry point: usage errors also become one line on stderr and exit code 2."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except Exception as err:
+        # Usage errors of the (possibly vendored) click layer carry these two attributes.
+        if hasattr(err, "format_message") and hasattr(err, "exit_code"):
+            typer.echo(f"error: {err.format_message()}", err=True)
+            sys.exit(2)
+        raise
+    sys.exit(code if isinstance(code, int) else 0)

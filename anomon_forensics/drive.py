@@ -1,0 +1,282 @@
+"""A drive: one log's camera frames paired with the steering command in force at each.
+
+Reading takes two passes. The first reads the camera and steering topics without decoding
+any image and builds a :class:`FramePlan` of per-frame scalars (stamps, commands, data
+quality). The second decodes only the planned frames' images, in bounded batches. Memory
+therefore grows with the number of frames (a few numbers each), never with image data.
+
+Example::
+
+    from anomon_forensics import open_drive
+
+    with open_drive("drive.mcap") as drive:
+        print(drive.plan.selection)
+        for batch in drive.batches(size=(128, 128), batch_size=64):
+            batch.images    # (B, 128, 128, 3) uint8 RGB
+            batch.steering  # (B,) command in force at each frame
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from . import align
+from .errors import DecodeError, FieldPathError, LogOpenError, UsageError
+from .ingest import (
+    ImageDecoder,
+    LogReader,
+    get_field,
+    open_log,
+    pick_camera,
+    pick_steering,
+    stamp_ns,
+)
+from .ingest.decode import ImageError, steering_value
+
+TimeSource = Literal["header", "log"]
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which topics and field a drive is read from, and which clock."""
+
+    camera_topic: str
+    camera_type: str
+    steering_topic: str
+    steering_type: str
+    steering_field: str
+    time_source: TimeSource
+
+
+@dataclass
+class FramePlan:
+    """Per-frame scalars of the frames to score, ``(F,)`` each, in time order.
+
+    ``ordinal`` is each frame's position among its topic's messages, used to find it again
+    in the second pass. ``steering`` is the command in force at the frame (NaN when none
+    is); ``steering_next`` the one in force at the next frame (the paper's u_{t+1}).
+    ``after_gap`` marks frames whose predecessor lies across a gap.
+    """
+
+    selection: Selection
+    ordinal: npt.NDArray[np.int64]
+    stamp_ns: npt.NDArray[np.int64]
+    log_ns: npt.NDArray[np.int64]
+    steering: npt.NDArray[np.float64]
+    steering_next: npt.NDArray[np.float64]
+    after_gap: npt.NDArray[np.bool_]
+    command_ns: npt.NDArray[np.int64]
+    command_values: npt.NDArray[np.float64]
+    quality: align.DataQuality
+    warnings: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.stamp_ns.size)
+
+
+@dataclass
+class FrameBatch:
+    """A batch of decoded frames: ``index``, ``stamp_ns``, ``steering``, ``steering_next``
+    are ``(B,)``; ``images`` is ``(B, H, W, 3)`` uint8 RGB. ``index`` points into the plan."""
+
+    index: npt.NDArray[np.int64]
+    stamp_ns: npt.NDArray[np.int64]
+    images: npt.NDArray[np.uint8]
+    steering: npt.NDArray[np.float64]
+    steering_next: npt.NDArray[np.float64]
+
+
+def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> int:
+    if time_source == "header":
+        stamp = stamp_ns(message)
+        if stamp is not None:
+            return stamp
+    return log_time_ns
+
+
+def build_plan(
+    reader: LogReader,
+    *,
+    camera_topic: str | None = None,
+    steering_topic: str | None = None,
+    steering_field: str | None = None,
+    time_source: TimeSource = "header",
+    interpolate: bool = False,
+    frame_interval_ns: int | None = None,
+    max_age_ns: int | None = None,
+) -> FramePlan:
+    """First pass: pick the topics, read stamps and commands, align them (DESIGN.md 6)."""
+    if time_source not in ("header", "log"):
+        raise UsageError(f"--time-source must be 'header' or 'log', not {time_source!r}")
+    path = reader.path
+    types = reader.topic_types()
+    camera = pick_camera(path, types, camera_topic)
+    steering, field_path = pick_steering(path, types, steering_topic, steering_field)
+    need_camera_decode = time_source == "header"
+
+    frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
+    command_rows: list[tuple[int, float]] = []
+    camera_decoded = False
+    for message in reader.messages([camera, steering]):
+        if message.topic == camera:
+            t = message.log_time_ns
+            if need_camera_decode:
+                try:
+                    t = _message_time(reader.decode(message), t, time_source)
+                except Exception as err:  # a corrupt message: use its log time
+                    if not camera_decoded:
+                        raise DecodeError(path, camera, f"cannot decode: {err}") from err
+                camera_decoded = True
+            frame_rows.append((message.ordinal, t, message.log_time_ns))
+        if message.topic == steering:
+            decoded = reader.decode(message)
+            try:
+                value = steering_value(decoded, field_path)
+            except KeyError as err:
+                walked, fields = err.args
+                raise FieldPathError(path, walked, message.msgtype, fields) from err
+            command_rows.append((_message_time(decoded, message.log_time_ns, time_source), value))
+    if not frame_rows:
+        raise LogOpenError(path, f"camera topic {camera} has no messages")
+
+    quality = align.DataQuality(camera_messages=len(frame_rows))
+    frames = np.asarray(frame_rows, dtype=np.int64).reshape(-1, 3)
+    ordinal, stamps, log_ns = frames[:, 0], frames[:, 1], frames[:, 2]
+    quality.duplicate_stamps, quality.backwards_stamps = align.count_stamp_faults(stamps)
+    keep = align.monotonic_mask(stamps)
+    ordinal, stamps, log_ns = ordinal[keep], stamps[keep], log_ns[keep]
+
+    command_ns = np.asarray([c[0] for c in command_rows], dtype=np.int64)
+    command_values = np.asarray([c[1] for c in command_rows], dtype=np.float64)
+    quality.command_messages = int(command_ns.size)
+    finite = np.isfinite(command_values)
+    quality.nonfinite_commands = int(np.sum(~finite))
+    command_ns, command_values = command_ns[finite], command_values[finite]
+    order = np.argsort(command_ns, kind="stable")
+    command_ns, command_values = command_ns[order], command_values[order]
+
+    quality.median_frame_interval_ns = align.median_interval(stamps)
+    if frame_interval_ns:
+        picked = align.resample_indices(stamps, frame_interval_ns)
+        quality.resampled_away = int(stamps.size - picked.size)
+        ordinal, stamps, log_ns = ordinal[picked], stamps[picked], log_ns[picked]
+    quality.gaps = align.find_gaps(stamps)
+    after_gap = align.gap_flags(stamps, quality.gaps)
+
+    age = max_age_ns if max_age_ns is not None else align.default_max_age(command_ns)
+    aligner = align.interpolate_values if interpolate else align.hold_values
+    values = aligner(stamps, command_ns, command_values, age)
+    quality.frames = int(stamps.size)
+    quality.frames_without_command = int(np.sum(np.isnan(values)))
+
+    selection = Selection(
+        camera_topic=camera,
+        camera_type=types[camera],
+        steering_topic=steering,
+        steering_type=types[steering],
+        steering_field=field_path,
+        time_source=time_source,
+    )
+    return FramePlan(
+        selection=selection,
+        ordinal=ordinal,
+        stamp_ns=stamps,
+        log_ns=log_ns,
+        steering=values,
+        steering_next=align.next_commands(values),
+        after_gap=after_gap,
+        command_ns=command_ns,
+        command_values=command_values,
+        quality=quality,
+        warnings=list(reader.warnings),
+    )
+
+
+class Drive:
+    """An opened log with its frame plan; iterate :meth:`batches` for decoded frames."""
+
+    def __init__(self, path: Path | str, **options: Any) -> None:
+        self.path = Path(path)
+        self.reader = open_log(self.path)
+        try:
+            self.plan = build_plan(self.reader, **options)
+        except BaseException:
+            self.reader.close()
+            raise
+
+    @property
+    def warnings(self) -> list[str]:
+        """Damage found while reading, in both passes."""
+        return list(dict.fromkeys([*self.plan.warnings, *self.reader.warnings]))
+
+    def batches(
+        self, size: tuple[int, int] = (128, 128), batch_size: int = 64
+    ) -> Iterator[FrameBatch]:
+        """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
+
+        A frame whose image cannot be decoded is skipped and counted in
+        ``plan.quality.undecodable_frames``.
+        """
+        plan = self.plan
+        decoder = ImageDecoder(size)
+        camera, msgtype = plan.selection.camera_topic, plan.selection.camera_type
+        width, height = size
+        images = np.empty((batch_size, height, width, 3), dtype=np.uint8)
+        picked: list[int] = []
+        position = 0
+        for message in self.reader.messages([camera]):
+            if position >= len(plan):
+                break
+            if message.ordinal != plan.ordinal[position]:
+                continue
+            try:
+                images[len(picked)] = decoder.decode(self.reader.decode(message), msgtype)
+                picked.append(position)
+            except (ImageError, KeyError, ValueError):
+                plan.quality.undecodable_frames += 1
+            position += 1
+            if len(picked) == batch_size:
+                yield self._batch(picked, images)
+                images = np.empty_like(images)
+                picked = []
+        if picked:
+            yield self._batch(picked, images[: len(picked)])
+
+    def _batch(self, picked: list[int], images: npt.NDArray[np.uint8]) -> FrameBatch:
+        index = np.asarray(picked, dtype=np.int64)
+        return FrameBatch(
+            index=index,
+            stamp_ns=self.plan.stamp_ns[index],
+            images=images,
+            steering=self.plan.steering[index],
+            steering_next=self.plan.steering_next[index],
+        )
+
+    def close(self) -> None:
+        self.reader.close()
+
+    def __enter__(self) -> Drive:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def open_drive(path: Path | str, **options: Any) -> Drive:
+    """Open a log as a drive. Options are those of :func:`build_plan`."""
+    return Drive(path, **options)
+
+
+__all__ = ["Drive", "FrameBatch", "FramePlan", "Selection", "build_plan", "get_field", "open_drive"]

@@ -1,0 +1,226 @@
+"""Turn decoded messages into RGB images, steering values and timestamps.
+
+Decoded messages come in several shapes (rosbags dataclasses, the mcap ROS 1/ROS 2 dynamic
+classes, JSON dicts); every accessor here works on all of them.
+"""
+
+from __future__ import annotations
+
+import base64
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .base import normalize_type
+
+RAW_IMAGE_TYPES = frozenset({"sensor_msgs/Image", "foxglove.RawImage", "foxglove_msgs/RawImage"})
+COMPRESSED_IMAGE_TYPES = frozenset(
+    {"sensor_msgs/CompressedImage", "foxglove.CompressedImage", "foxglove_msgs/CompressedImage"}
+)
+
+#: Default steering field per message type (DESIGN.md section 5).
+STEERING_FIELDS: dict[str, str] = {
+    "ackermann_msgs/AckermannDriveStamped": "drive.steering_angle",
+    "ackermann_msgs/AckermannDrive": "steering_angle",
+    "geometry_msgs/Twist": "angular.z",
+    "geometry_msgs/TwistStamped": "twist.angular.z",
+    "std_msgs/Float32": "data",
+    "std_msgs/Float64": "data",
+    "dbw_mkz_msgs/SteeringReport": "steering_wheel_angle",
+    "dbw_mkz_msgs/SteeringCmd": "steering_wheel_angle_cmd",
+    "autoware_auto_control_msgs/AckermannControlCommand": "lateral.steering_tire_angle",
+    "autoware_control_msgs/Control": "lateral.steering_tire_angle",
+}
+
+_MISSING = object()
+
+
+def is_image_type(msgtype: str) -> bool:
+    name = normalize_type(msgtype)
+    return name in RAW_IMAGE_TYPES or name in COMPRESSED_IMAGE_TYPES
+
+
+def default_steering_field(msgtype: str) -> str | None:
+    return STEERING_FIELDS.get(normalize_type(msgtype))
+
+
+def _child(node: Any, name: str) -> Any:
+    if isinstance(node, dict):
+        return node.get(name, _MISSING)
+    return getattr(node, name, _MISSING)
+
+
+def field_names(node: Any) -> list[str]:
+    """The field names of a decoded message (or sub-message)."""
+    if isinstance(node, dict):
+        return list(node)
+    for attr in ("__slots__", "__dataclass_fields__"):
+        names = getattr(node, attr, None)
+        if names:
+            return [n for n in names if not n.startswith("_")]
+    return [n for n in vars(node) if not n.startswith("_")] if hasattr(node, "__dict__") else []
+
+
+def get_field(message: Any, path: str) -> Any:
+    """The value at a dotted path such as ``drive.steering_angle``.
+
+    Raises ``KeyError(path_so_far, available_fields)`` when a part is missing.
+    """
+    node = message
+    walked: list[str] = []
+    for part in path.split("."):
+        value = _child(node, part)
+        if value is _MISSING:
+            raise KeyError(".".join([*walked, part]), field_names(node))
+        walked.append(part)
+        node = value
+    return node
+
+
+def stamp_ns(message: Any) -> int | None:
+    """``header.stamp`` (or Foxglove's ``timestamp``) in nanoseconds; None when absent or zero."""
+    stamp = _child(_child(message, "header"), "stamp")
+    if stamp is _MISSING:
+        stamp = _child(message, "timestamp")
+    if stamp is _MISSING:
+        return None
+    sec = _child(stamp, "sec")
+    if sec is _MISSING:
+        sec = _child(stamp, "secs")
+    nsec = _child(stamp, "nanosec")
+    if nsec is _MISSING:
+        nsec = _child(stamp, "nsec")
+    if nsec is _MISSING:
+        nsec = _child(stamp, "nsecs")
+    if sec is _MISSING or nsec is _MISSING:
+        return None
+    total = int(sec) * 1_000_000_000 + int(nsec)
+    return total or None
+
+
+def _as_bytes(data: Any) -> Any:
+    """Message byte-array fields (bytes, arrays, lists, base64 text) as a buffer."""
+    if isinstance(data, str):  # JSON encodes byte arrays as base64
+        return base64.b64decode(data)
+    if isinstance(data, (bytes, bytearray, memoryview, np.ndarray)):
+        return data
+    return bytes(data)
+
+
+class ImageError(ValueError):
+    """The message does not hold an image this module can decode."""
+
+
+_BAYER = {
+    "bayer_rggb": cv2.COLOR_BayerBG2RGB,
+    "bayer_bggr": cv2.COLOR_BayerRG2RGB,
+    "bayer_gbrg": cv2.COLOR_BayerGR2RGB,
+    "bayer_grbg": cv2.COLOR_BayerGB2RGB,
+}
+
+
+def raw_to_rgb(message: Any) -> np.ndarray:
+    """A ``sensor_msgs/Image`` or Foxglove ``RawImage`` as ``(H, W, 3)`` uint8 RGB."""
+    height = int(get_field(message, "height"))
+    width = int(get_field(message, "width"))
+    encoding = str(get_field(message, "encoding")).lower()
+    step = int(get_field(message, "step"))
+    big_endian = bool(_child(message, "is_bigendian") not in (_MISSING, 0, False))
+    buffer = np.frombuffer(_as_bytes(get_field(message, "data")), dtype=np.uint8)
+    if height <= 0 or width <= 0 or step <= 0 or buffer.size < step * height:
+        raise ImageError(f"{width}x{height} {encoding} image with {buffer.size} bytes of data")
+    rows = buffer[: step * height].reshape(height, step)
+    sixteen = encoding in ("mono16", "16uc1") or encoding.endswith("16")
+    if sixteen:
+        dtype = np.dtype(">u2" if big_endian else "<u2")
+        pixels16 = rows[:, : width * 2].copy().view(dtype).reshape(height, width)
+        plane = (pixels16 >> 8).astype(np.uint8)
+        if encoding.startswith("bayer_"):
+            return cv2.cvtColor(plane, _BAYER[encoding[:10]])
+        return cv2.cvtColor(plane, cv2.COLOR_GRAY2RGB)
+    if encoding in ("rgb8", "bgr8", "8uc3"):
+        pixels = rows[:, : width * 3].reshape(height, width, 3)
+        return np.ascontiguousarray(pixels) if encoding == "rgb8" else pixels[..., ::-1].copy()
+    if encoding in ("rgba8", "bgra8", "8uc4"):
+        pixels = rows[:, : width * 4].reshape(height, width, 4)
+        code = cv2.COLOR_RGBA2RGB if encoding == "rgba8" else cv2.COLOR_BGRA2RGB
+        return cv2.cvtColor(np.ascontiguousarray(pixels), code)
+    if encoding in ("mono8", "8uc1"):
+        return cv2.cvtColor(np.ascontiguousarray(rows[:, :width]), cv2.COLOR_GRAY2RGB)
+    if encoding.startswith("bayer_") and encoding[:10] in _BAYER:
+        return cv2.cvtColor(np.ascontiguousarray(rows[:, :width]), _BAYER[encoding[:10]])
+    if encoding in ("yuv422", "uyvy"):
+        pixels = rows[:, : width * 2].reshape(height, width, 2)
+        return cv2.cvtColor(np.ascontiguousarray(pixels), cv2.COLOR_YUV2RGB_UYVY)
+    if encoding in ("yuv422_yuy2", "yuyv"):
+        pixels = rows[:, : width * 2].reshape(height, width, 2)
+        return cv2.cvtColor(np.ascontiguousarray(pixels), cv2.COLOR_YUV2RGB_YUYV)
+    raise ImageError(f"unsupported image encoding {encoding!r}")
+
+
+_REDUCED = (
+    (8, cv2.IMREAD_REDUCED_COLOR_8),
+    (4, cv2.IMREAD_REDUCED_COLOR_4),
+    (2, cv2.IMREAD_REDUCED_COLOR_2),
+)
+
+
+class ImageDecoder:
+    """Decodes the images of one topic straight to ``size = (width, height)``.
+
+    JPEGs decode at 1/2, 1/4 or 1/8 scale when the result still covers the target size: the
+    first frame is decoded in full to learn the source size, later frames use the reduced
+    decoder, which is several times faster than decoding in full and resizing.
+    """
+
+    def __init__(self, size: tuple[int, int]) -> None:
+        self.size = size
+        self._source_shape: tuple[int, int] | None = None
+
+    def _reduced_flag(self) -> int:
+        if self._source_shape is None:
+            return cv2.IMREAD_COLOR
+        height, width = self._source_shape
+        target_w, target_h = self.size
+        for factor, flag in _REDUCED:
+            if width // factor >= target_w and height // factor >= target_h:
+                return flag
+        return cv2.IMREAD_COLOR
+
+    def decode_compressed(self, message: Any) -> np.ndarray:
+        data = np.frombuffer(_as_bytes(get_field(message, "data")), dtype=np.uint8)
+        if data.size == 0:
+            raise ImageError("compressed image with no data")
+        is_jpeg = data.size > 2 and data[0] == 0xFF and data[1] == 0xD8
+        flag = self._reduced_flag() if is_jpeg else cv2.IMREAD_COLOR
+        bgr = cv2.imdecode(data, flag)
+        if bgr is None:
+            fmt = _child(message, "format")
+            raise ImageError(f"cannot decode compressed image (format {fmt!r})")
+        if flag == cv2.IMREAD_COLOR:
+            self._source_shape = (bgr.shape[0], bgr.shape[1])
+        return self._fit(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+
+    def decode(self, message: Any, msgtype: str) -> np.ndarray:
+        """The image as ``(H, W, 3)`` uint8 RGB at the decoder's size."""
+        if normalize_type(msgtype) in COMPRESSED_IMAGE_TYPES:
+            return self.decode_compressed(message)
+        return self._fit(raw_to_rgb(message))
+
+    def _fit(self, rgb: np.ndarray) -> np.ndarray:
+        width, height = self.size
+        if rgb.shape[1] == width and rgb.shape[0] == height:
+            return rgb
+        shrinking = rgb.shape[1] >= width and rgb.shape[0] >= height
+        interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
+        return cv2.resize(rgb, (width, height), interpolation=interpolation)
+
+
+def steering_value(message: Any, field: str) -> float:
+    """The steering value at ``field`` as a float (NaN when it is not a number)."""
+    value = get_field(message, field)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")

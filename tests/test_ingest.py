@@ -1,0 +1,196 @@
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import make_fixtures as fx
+import numpy as np
+import pytest
+
+from anomon_forensics import open_drive, open_log, scan_topics
+from anomon_forensics.errors import (
+    FieldPathError,
+    LogOpenError,
+    TopicSelectionError,
+    UnknownTopicError,
+)
+from anomon_forensics.ingest import sniff_format
+
+DRIVE_FORMATS = ["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap"]
+
+
+def expected_steering(stamps: np.ndarray) -> np.ndarray:
+    """Zero-order hold of the fixture's 50 Hz commands at the given frame stamps."""
+    held = fx.T0 + ((stamps - fx.T0) // fx.STEERING_PERIOD) * fx.STEERING_PERIOD
+    return np.array([fx.steering_at(int(t)) for t in held])
+
+
+@pytest.mark.parametrize("fmt", DRIVE_FORMATS)
+def test_every_format_round_trips_frames_and_commands(logs: dict[str, Path], fmt: str) -> None:
+    with open_drive(logs[fmt]) as drive:
+        plan = drive.plan
+        assert plan.selection.camera_topic == "/camera/image/compressed"
+        assert plan.selection.steering_field == "drive.steering_angle"
+        assert len(plan) == 20
+        stamps = fx.T0 + np.arange(20) * fx.CAMERA_PERIOD  # header stamps, not log times
+        assert plan.stamp_ns.tolist() == stamps.tolist()
+        assert plan.log_ns.tolist() == (stamps + 3_000_000).tolist()
+        np.testing.assert_allclose(plan.steering, expected_steering(stamps), atol=1e-6)
+        batches = list(drive.batches(size=(32, 24), batch_size=8))
+    assert [b.images.shape for b in batches] == [(8, 24, 32, 3), (8, 24, 32, 3), (4, 24, 32, 3)]
+    images = np.concatenate([b.images for b in batches])
+    assert np.concatenate([b.index for b in batches]).tolist() == list(range(20))
+    # left half red, right half blue, as written
+    assert images[:, 12:, 4, 0].mean() > 180
+    assert images[:, 12:, 4, 2].mean() < 70
+    assert images[:, 12:, 28, 2].mean() > 180
+    assert images[:, 12:, 28, 0].mean() < 70
+
+
+def test_log_time_source_uses_the_recorders_clock(logs: dict[str, Path]) -> None:
+    with open_drive(logs["mcap"], time_source="log") as drive:
+        assert drive.plan.stamp_ns[0] == fx.T0 + 3_000_000
+
+
+@pytest.mark.parametrize(
+    "encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16", "bayer_rggb8"]
+)
+def test_raw_image_encodings_decode_to_rgb(logs: dict[str, Path], encoding: str) -> None:
+    with open_drive(logs[f"raw-{encoding}"]) as drive:
+        (batch,) = list(drive.batches(size=(fx.WIDTH, fx.HEIGHT), batch_size=8))
+    want = fx.frame_image(0).astype(int)
+    got = batch.images[0].astype(int)
+    if encoding in ("mono8", "mono16"):
+        gray = np.dot(want[..., :3], [0.299, 0.587, 0.114])
+        np.testing.assert_allclose(got[..., 0], gray, atol=2)
+    elif encoding.startswith("bayer"):
+        inner = (slice(16, 40), slice(4, 28))  # away from edges, where demosaicing blurs
+        assert np.abs(got[inner] - want[inner]).mean() < 12
+    else:
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("name", ["json", "json-raw"])
+def test_json_foxglove_images_decode(logs: dict[str, Path], name: str) -> None:
+    with open_drive(logs[name]) as drive:
+        assert drive.plan.selection.steering_field == "data"
+        assert len(drive.plan) == 10
+        (batch,) = list(drive.batches(size=(fx.WIDTH, fx.HEIGHT), batch_size=16))
+    assert batch.images.shape == (10, fx.HEIGHT, fx.WIDTH, 3)
+    assert np.abs(batch.images[3].astype(int) - fx.frame_image(3)).mean() < 6
+
+
+def test_custom_type_decodes_from_the_embedded_schema(logs: dict[str, Path]) -> None:
+    with open_drive(logs["udacity"]) as drive:
+        assert drive.plan.selection.steering_type == "dbw_mkz_msgs/msg/SteeringReport"
+        assert drive.plan.selection.steering_field == "steering_wheel_angle"
+        assert np.isfinite(drive.plan.steering).all()
+
+
+def test_reduced_jpeg_decoding_matches_full_decode_and_resize(tmp_path: Path) -> None:
+    import cv2
+
+    from anomon_forensics.ingest import ImageDecoder
+
+    big = cv2.resize(fx.frame_image(5), (640, 480), interpolation=cv2.INTER_NEAREST)
+    message = {"format": "jpeg", "data": fx.jpeg(big)}
+    decoder = ImageDecoder((128, 128))
+    first = decoder.decode(message, "sensor_msgs/msg/CompressedImage")  # full decode
+    second = decoder.decode(message, "sensor_msgs/msg/CompressedImage")  # reduced decode
+    assert first.shape == second.shape == (128, 128, 3)
+    assert np.abs(first.astype(int) - second.astype(int)).mean() < 4
+
+
+def test_format_comes_from_content_not_name(logs: dict[str, Path], tmp_path: Path) -> None:
+    renamed = tmp_path / "actually_a_bag.mcap"
+    shutil.copy(logs["ros1"], renamed)
+    assert sniff_format(renamed) == "ros1"
+    with open_drive(renamed) as drive:
+        assert len(drive.plan) == 20
+
+
+def test_sqlite_file_opens_its_bag_folder(logs: dict[str, Path]) -> None:
+    (db3,) = logs["ros2"].glob("*.db3")
+    with open_log(db3) as reader:
+        assert reader.format_name == "ros2 bag"
+
+
+def test_scan_counts_topics(logs: dict[str, Path]) -> None:
+    with open_log(logs["mcap"]) as reader:
+        stats = {s.topic: s for s in scan_topics(reader)}
+    assert stats["/camera/image/compressed"].count == 20
+    assert stats["/vehicle/cmd"].count == 50
+    assert stats["/vehicle/cmd"].rate_hz == pytest.approx(50.0)
+    assert stats["/camera/image/compressed"].role == "camera"
+
+
+def test_truncated_mcap_is_read_up_to_the_damage(logs: dict[str, Path], tmp_path: Path) -> None:
+    data = logs["chunked"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with open_log(cut) as reader:
+        stats = scan_topics(reader)
+        assert reader.warnings
+        assert "reading stopped after" in reader.warnings[0]
+    total = sum(s.count for s in stats)
+    assert 0 < total < 140
+
+
+def test_truncated_before_first_message_is_an_error(logs: dict[str, Path], tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(logs["mcap"].read_bytes()[:200])
+    with (
+        pytest.raises(LogOpenError, match="before its first complete message"),
+        open_log(cut) as reader,
+    ):
+        scan_topics(reader)
+
+
+@pytest.mark.parametrize(
+    ("content", "problem"),
+    [(b"", "file is empty"), (bytes(range(256)) * 8, "not an MCAP file")],
+)
+def test_bad_files_are_refused(tmp_path: Path, content: bytes, problem: str) -> None:
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(LogOpenError, match=problem):
+        open_log(path)
+
+
+def test_folder_without_metadata_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(LogOpenError, match=r"no metadata\.yaml"):
+        open_log(tmp_path)
+
+
+def test_missing_path_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(LogOpenError, match="no such file"):
+        open_log(tmp_path / "nope.mcap")
+
+
+def test_unknown_field_path_names_the_type(logs: dict[str, Path]) -> None:
+    with pytest.raises(FieldPathError, match=r"drive\.nope.*AckermannDriveStamped"):
+        open_drive(logs["mcap"], steering_field="drive.nope")
+
+
+def test_unknown_topic_lists_the_topics(logs: dict[str, Path]) -> None:
+    with pytest.raises(UnknownTopicError, match="/vehicle/cmd"):
+        open_drive(logs["mcap"], camera_topic="/nope")
+
+
+def test_no_camera_topic(corpus: Path) -> None:
+    with pytest.raises(TopicSelectionError, match="no camera topic"):
+        open_drive(corpus / "ros1" / "example-lz4.bag")
+
+
+def test_resampling_to_the_models_interval(logs: dict[str, Path]) -> None:
+    with open_drive(logs["mcap"], frame_interval_ns=100_000_000) as drive:
+        assert len(drive.plan) == 10
+        assert drive.plan.quality.resampled_away == 10
+        assert np.all(np.diff(drive.plan.stamp_ns) == 100_000_000)
+
+
+def test_steering_next_is_the_command_at_the_next_frame(logs: dict[str, Path]) -> None:
+    with open_drive(logs["mcap"]) as drive:
+        plan = drive.plan
+        np.testing.assert_array_equal(plan.steering_next[:-1], plan.steering[1:])
+        assert np.isnan(plan.steering_next[-1])
