@@ -139,6 +139,72 @@ def inspect_command(
             typer.echo(format_alignment(aligned))
 
 
+@app.command("simulate")
+def simulate_command(
+    out: Annotated[Path, typer.Argument(help="Log to write (a folder for --format ros2).")],
+    scenario: Annotated[
+        str,
+        typer.Option(
+            "--scenario",
+            help="nominal, late-right, early-left, actuator-stuck, actuator-bias, low-friction, "
+            "frozen-camera, blackout or noise.",
+        ),
+    ] = "nominal",
+    seconds: Annotated[float, typer.Option("--seconds", help="Drive length.")] = 60.0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of road, lighting and fault.")] = 0,
+    log_format: Annotated[
+        str, typer.Option("--format", help="mcap (ROS 2 CDR), ros1 (.bag) or ros2 (bag folder).")
+    ] = "mcap",
+    rate: Annotated[float, typer.Option("--rate", help="Camera frames per second.")] = 20.0,
+    steering_rate: Annotated[
+        float, typer.Option("--steering-rate", help="Steering messages per second.")
+    ] = 50.0,
+    raw: Annotated[
+        bool, typer.Option("--raw", help="Raw sensor_msgs/Image instead of JPEG.")
+    ] = False,
+    environment: Annotated[
+        str, typer.Option("--environment", help="road (a car) or corridor (an indoor robot).")
+    ] = "road",
+    size: Annotated[str, typer.Option("--size", help="Image size WIDTHxHEIGHT.")] = "320x240",
+    fault_seconds: Annotated[
+        float, typer.Option("--fault-seconds", help="How long the fault lasts.")
+    ] = 2.0,
+) -> None:
+    """Write a synthetic drive with an injected fault, and OUT.truth.json beside it."""
+    from .errors import UsageError
+    from .simulate import SimConfig, simulate
+
+    with _user_errors():
+        try:
+            width, height = (int(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise UsageError(f"--size must look like 320x240, not {size!r}") from None
+        config = SimConfig(
+            scenario=scenario,
+            seconds=seconds,
+            seed=seed,
+            environment=environment,
+            camera_hz=rate,
+            steering_hz=steering_rate,
+            width=width,
+            height=height,
+            fault_duration_s=fault_seconds,
+            raw=raw,
+        )
+        truth = simulate(out, config, log_format)
+    frames = len(truth["frames"]["stamp_ns"])
+    faults = ", ".join(
+        f"{f['kind']} fault {f['start_s']:.2f}-{f['end_s']:.2f} s (should fire: "
+        f"{' and '.join(f['monitors'])})"
+        for f in truth["fault_intervals"]
+    )
+    log_name = truth["log"]
+    typer.echo(
+        f"wrote {out.parent / log_name} ({log_format}, {frames} frames, {seconds:g} s"
+        f"{', ' + faults if faults else ', no fault'}) and {log_name}.truth.json"
+    )
+
+
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
     try:

@@ -166,10 +166,14 @@ _REDUCED = (
 )
 
 
+#: How much a reduced JPEG decode may fall short of the target size, as a factor.
+MAX_UPSCALE = 1.1
+
+
 class ImageDecoder:
     """Decodes the images of one topic straight to ``size = (width, height)``.
 
-    JPEGs decode at 1/2, 1/4 or 1/8 scale when the result still covers the target size: the
+    JPEGs decode at 1/2, 1/4 or 1/8 scale when the result (nearly) covers the target size: the
     first frame is decoded in full to learn the source size, later frames use the reduced
     decoder, which is several times faster than decoding in full and resizing.
     """
@@ -184,7 +188,12 @@ class ImageDecoder:
         height, width = self._source_shape
         target_w, target_h = self.size
         for factor, flag in _REDUCED:
-            if width // factor >= target_w and height // factor >= target_h:
+            # Accept up to MAX_UPSCALE of stretch on one axis (640x480 at 1/4 is 160x120,
+            # stretched to 128 rows for a 128x128 model): far cheaper than a finer scale.
+            if (
+                width / factor * MAX_UPSCALE >= target_w
+                and height / factor * MAX_UPSCALE >= target_h
+            ):
                 return flag
         return cv2.IMREAD_COLOR
 

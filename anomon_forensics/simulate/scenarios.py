@@ -1,0 +1,140 @@
+"""Scenarios: where each fault goes on the road, and what it does while it lasts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .road import Road
+
+#: Scenario name -> (fault class, monitors that should fire).
+SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "nominal": ("none", ()),
+    "late-right": ("controller", ("cfam",)),
+    "early-left": ("controller", ("cfam",)),
+    "actuator-stuck": ("system", ("sfam",)),
+    "actuator-bias": ("system", ("sfam",)),
+    "low-friction": ("system", ("sfam",)),
+    "frozen-camera": ("sensor", ("sfam",)),
+    "blackout": ("sensor", ("cfam", "sfam")),
+    "noise": ("sensor", ("cfam", "sfam")),
+}
+
+#: Where on the road each fault is placed.
+PLACEMENT = {
+    "late-right": "right",
+    "early-left": "straight",
+    "actuator-stuck": "bend",
+    "actuator-bias": "straight",
+    "low-friction": "bend",
+    "frozen-camera": "bend",
+    "blackout": "any",
+    "noise": "any",
+}
+
+
+@dataclass(frozen=True)
+class FaultWindow:
+    """A fault active from ``start_s`` to ``end_s`` seconds of drive time."""
+
+    start_s: float
+    end_s: float
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.end_s
+
+
+@dataclass
+class Faults:
+    """How a scenario alters the command chain and the camera.
+
+    The fault starts when the vehicle reaches ``start_m`` metres of road and lasts
+    ``duration_s`` seconds; ``window`` is set then.
+    """
+
+    scenario: str
+    start_m: float | None
+    duration_s: float
+    window: FaultWindow | None = None
+    early_left_command: float = 0.3
+    bias: float = 0.3
+    grip: float = 0.35
+    stuck_at: float = 0.0
+
+    def update(self, t: float, s_m: float, wheel_command: float) -> None:
+        """Open the window once the vehicle reaches the fault's place on the road."""
+        if self.window is None and self.start_m is not None and s_m >= self.start_m:
+            self.window = FaultWindow(t, t + self.duration_s)
+            self.stuck_at = wheel_command
+
+    def _on(self, t: float) -> bool:
+        return self.window is not None and self.window.active(t)
+
+    def controller_output(self, t: float, good: float) -> float:
+        """The command the controller publishes (and the log records)."""
+        if not self._on(t):
+            return good
+        if self.scenario == "late-right":
+            return 0.0
+        if self.scenario == "early-left":
+            return self.early_left_command
+        return good
+
+    def actuator(self, t: float, published: float) -> float:
+        """The command the wheels execute, given the published one."""
+        if not self._on(t):
+            return published
+        if self.scenario == "actuator-stuck":
+            return self.stuck_at
+        if self.scenario == "actuator-bias":
+            return float(np.clip(published + self.bias, -1, 1))
+        return published
+
+    def grip_at(self, t: float) -> float:
+        return self.grip if self.scenario == "low-friction" and self._on(t) else 1.0
+
+    def camera(self, t: float) -> str | None:
+        """The sensor fault in effect, if any: ``frozen-camera``, ``blackout`` or ``noise``."""
+        if self.scenario in ("frozen-camera", "blackout", "noise") and self._on(t):
+            return self.scenario
+        return None
+
+
+def place_fault(
+    scenario: str, road: Road, speed_m_s: float, seconds: float, duration_s: float, seed: int
+) -> float | None:
+    """The arc length (m) where the fault starts, on a stretch of road where it matters.
+
+    Right bends for ``late-right``, straights for ``early-left``, any bend for the faults that
+    matter in turns. The fault starts a little into the stretch, after the first quarter of
+    the drive, and leaves time to show the aftermath.
+    """
+    if scenario == "nominal":
+        return None
+    where = PLACEMENT[scenario]
+    rng = np.random.default_rng(seed + 104729)
+    earliest = max(6.0, seconds * 0.25) * speed_m_s
+    latest = (seconds - duration_s - 4.0) * speed_m_s
+    candidates = []
+    for segment in road.segments:
+        kind_ok = (
+            where == "any"
+            or segment.kind == where
+            or (where == "bend" and segment.kind in ("left", "right"))
+        )
+        if not kind_ok:
+            continue
+        lead = 12.0  # metres in: curvature has ramped up, or the straight is settled
+        need = duration_s * speed_m_s * (0.6 if where != "straight" else 1.0)
+        if segment.end_m - segment.start_m - lead < need:
+            continue
+        start_m = segment.start_m + lead
+        if earliest <= start_m <= latest:
+            candidates.append(start_m)
+    if not candidates:
+        raise ValueError(
+            f"no stretch of road fits a {scenario} fault in a {seconds:g} s drive; "
+            "use a longer --seconds or another --seed"
+        )
+    return float(candidates[int(rng.integers(len(candidates)))])

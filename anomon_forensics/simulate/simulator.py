@@ -1,0 +1,331 @@
+"""Run a simulated drive and write it as a real log plus its ``.truth.json`` sidecar."""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from anomon_forensics.errors import UsageError
+from anomon_forensics.writers import LogWriter, stamp
+
+from .render import CameraConfig, Renderer, random_look
+from .road import Road, RoadConfig, generate_road
+from .scenarios import SCENARIOS, Faults, place_fault
+from .vehicle import PurePursuit, VehicleConfig, VehicleState, step
+
+#: Log times start here (2023-11-14T22:13:20Z), so stamps look like a real recording's.
+T0_NS = 1_700_000_000_000_000_000
+CAMERA_TOPIC = "/camera/image/compressed"
+RAW_CAMERA_TOPIC = "/camera/image_raw"
+STEERING_TOPIC = "/vehicle/cmd"
+ENVIRONMENTS = ("road", "corridor")
+LOG_FORMATS = {"mcap": "mcap", "ros1": "ros1", "ros2": "ros2"}
+
+
+@dataclass(frozen=True)
+class Environment:
+    road: RoadConfig
+    vehicle: VehicleConfig
+    camera_height_m: float
+    max_range_m: float
+
+
+def environment_preset(name: str) -> Environment:
+    """Outdoor road (a car) or indoor corridor (a small ground robot, as in the paper)."""
+    if name == "corridor":
+        return Environment(
+            road=RoadConfig(
+                lane_width_m=2.4,
+                lanes=1,
+                straight_m=(12.0, 35.0),
+                bend_m=(10.0, 20.0),
+                radius_m=(6.0, 12.0),
+                transition_m=3.0,
+            ),
+            vehicle=VehicleConfig(
+                wheelbase_m=0.6, max_wheel_angle_rad=0.5, speed_m_s=2.0, lane_offset_m=0.0
+            ),
+            camera_height_m=0.5,
+            max_range_m=40.0,
+        )
+    if name != "road":
+        raise UsageError(f"--environment must be one of {', '.join(ENVIRONMENTS)}, not {name!r}")
+    return Environment(RoadConfig(), VehicleConfig(), 1.4, 90.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    scenario: str = "nominal"
+    seconds: float = 60.0
+    seed: int = 0
+    environment: str = "road"
+    camera_hz: float = 20.0
+    steering_hz: float = 50.0
+    width: int = 320
+    height: int = 240
+    fault_duration_s: float = 2.0
+    raw: bool = False
+    jpeg_quality: int = 90
+    #: Standard deviation of the camera and steering clocks' jitter, seconds.
+    camera_jitter_s: float = 0.0015
+    steering_jitter_s: float = 0.0005
+
+    def check(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise UsageError(
+                f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
+            )
+        if not 2.0 <= self.seconds <= 36_000:
+            raise UsageError("--seconds must be between 2 and 36000")
+        if self.camera_hz <= 0 or self.steering_hz <= 0:
+            raise UsageError("rates must be positive")
+        if self.width < 16 or self.height < 16:
+            raise UsageError("the image must be at least 16x16")
+
+
+@dataclass
+class FrameTruth:
+    stamp_ns: list[int] = field(default_factory=list)
+    recorded: list[float] = field(default_factory=list)
+    executed: list[float] = field(default_factory=list)
+    wheel: list[float] = field(default_factory=list)
+    lateral_offset_m: list[float] = field(default_factory=list)
+    curvature: list[float] = field(default_factory=list)
+    in_fault: list[bool] = field(default_factory=list)
+
+
+def _apply_sensor_fault(
+    fault: str | None, image: np.ndarray, frozen: np.ndarray | None, rng: np.random.Generator
+) -> np.ndarray:
+    if fault == "frozen-camera" and frozen is not None:
+        return frozen
+    if fault == "blackout":
+        return rng.integers(0, 6, image.shape, dtype=np.uint8)
+    if fault == "noise":
+        noisy = image.astype(np.int16) + rng.normal(0, 55, image.shape).astype(np.int16)
+        return np.clip(noisy, 0, 255).astype(np.uint8)
+    return image
+
+
+def output_paths(out: Path, fmt: str) -> tuple[Path, Path]:
+    """The log path (``.bag`` added for ROS 1 when missing) and its truth sidecar."""
+    if fmt == "ros1" and out.suffix != ".bag":
+        out = out.with_suffix(".bag")
+    return out, out.with_name(out.name + ".truth.json")
+
+
+def _road_with_fault(config: SimConfig, env: Environment) -> tuple[Road, float | None]:
+    """The seed's road, or the first of its deterministic successors with a place for the fault."""
+    speed = env.vehicle.speed_m_s
+    length = speed * config.seconds + 100.0
+    for attempt in range(64):
+        road = generate_road(length, config.seed + 7919 * attempt, env.road)
+        try:
+            start = place_fault(
+                config.scenario, road, speed, config.seconds, config.fault_duration_s, config.seed
+            )
+        except ValueError:
+            continue
+        return road, start
+    raise UsageError(
+        f"a {config.seconds:g} s drive is too short for a {config.scenario} fault; "
+        "use a longer --seconds"
+    )
+
+
+def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
+    """Simulate a drive, write the log at ``out`` and the truth beside it; return the truth.
+
+    The log is written under a temporary name and renamed into place when complete.
+    """
+    config.check()
+    if fmt not in LOG_FORMATS:
+        raise UsageError(f"--format must be one of {', '.join(LOG_FORMATS)}, not {fmt!r}")
+    out, truth_path = output_paths(out, fmt)
+    if out.exists():
+        raise UsageError(f"{out} already exists; remove it or choose another path")
+    if not out.parent.is_dir():
+        raise UsageError(f"{out.parent} is not a folder")
+    env = environment_preset(config.environment)
+    speed = env.vehicle.speed_m_s
+    road, start_m = _road_with_fault(config, env)
+    faults = Faults(config.scenario, start_m, config.fault_duration_s)
+    rng = np.random.default_rng(config.seed)
+    look = random_look(rng, config.environment)
+    camera = CameraConfig(
+        width=config.width,
+        height=config.height,
+        mount_height_m=env.camera_height_m,
+        max_range_m=env.max_range_m,
+    )
+    renderer = Renderer(road, camera, look, config.seed, config.environment)
+    controller = PurePursuit()
+    x0, y0, h0 = (float(v) for v in road.at(0.0))
+    lane = env.vehicle.lane_offset_m
+    state = VehicleState(
+        x=x0 - lane * math.sin(h0), y=y0 + lane * math.cos(h0), yaw=h0, speed=speed
+    )
+
+    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    staging.mkdir()
+    tmp = staging / out.name  # the final name, so a ROS 2 bag's storage files match it
+    writer_format = {"mcap": "mcap", "ros1": "ros1", "ros2": "ros2"}[fmt]
+    truth = FrameTruth()
+    camera_topic = RAW_CAMERA_TOPIC if config.raw else CAMERA_TOPIC
+    try:
+        with LogWriter(tmp, writer_format) as writer:  # type: ignore[arg-type]
+            writer.add_topic(
+                camera_topic,
+                "sensor_msgs/msg/Image" if config.raw else "sensor_msgs/msg/CompressedImage",
+            )
+            writer.add_topic(STEERING_TOPIC, "ackermann_msgs/msg/AckermannDriveStamped")
+            _run(
+                config,
+                road,
+                env,
+                state,
+                controller,
+                faults,
+                renderer,
+                rng,
+                writer,
+                truth,
+                camera_topic,
+            )
+        tmp.rename(out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    monitors = list(SCENARIOS[config.scenario][1])
+    intervals = []
+    if faults.window is not None:
+        intervals.append(
+            {
+                "kind": config.scenario,
+                "fault_class": SCENARIOS[config.scenario][0],
+                "start_ns": T0_NS + int(faults.window.start_s * 1e9),
+                "end_ns": T0_NS + int(faults.window.end_s * 1e9),
+                "start_s": faults.window.start_s,
+                "end_s": faults.window.end_s,
+                "monitors": monitors,
+            }
+        )
+    record: dict[str, Any] = {
+        "schema_version": 1,
+        "scenario": config.scenario,
+        "fault_class": SCENARIOS[config.scenario][0],
+        "seed": config.seed,
+        "environment": config.environment,
+        "log": out.name,
+        "format": fmt,
+        "camera_topic": camera_topic,
+        "steering_topic": STEERING_TOPIC,
+        "steering_field": "drive.steering_angle",
+        "monitors": monitors,
+        "fault_intervals": intervals,
+        "config": asdict(config),
+        "vehicle": asdict(env.vehicle),
+        "frames": asdict(truth),
+    }
+    tmp_truth = truth_path.with_name(f".{truth_path.name}.partial")
+    tmp_truth.write_text(json.dumps(record, indent=1))
+    tmp_truth.replace(truth_path)
+    return record
+
+
+def _run(
+    config: SimConfig,
+    road: Any,
+    env: Environment,
+    state: VehicleState,
+    controller: PurePursuit,
+    faults: Faults,
+    renderer: Renderer,
+    rng: np.random.Generator,
+    writer: LogWriter,
+    truth: FrameTruth,
+    camera_topic: str,
+) -> None:
+    """The event loop: physics between camera and controller ticks, in time order."""
+    vehicle = env.vehicle
+    physics_dt = 0.005
+    events: list[tuple[float, int, str]] = []
+    n_camera = int(config.seconds * config.camera_hz)
+    n_steering = int(config.seconds * config.steering_hz)
+    camera_phase = 0.0113  # the two clocks are not in phase
+    for i in range(n_camera):
+        t = camera_phase + i / config.camera_hz + rng.normal(0, config.camera_jitter_s)
+        events.append((t, i, "camera"))
+    for k in range(n_steering):
+        t = k / config.steering_hz + abs(rng.normal(0, config.steering_jitter_s))
+        events.append((t, k, "steering"))
+    heapq.heapify(events)
+    now = 0.0
+    published = 0.0
+    executed = 0.0
+    frozen: np.ndarray | None = None
+    # For faults of the command chain, a frame is faulty when the command in force at it was
+    # published (or executed) inside the window; for the others, by the frame's own time.
+    command_fault = config.scenario in (
+        "late-right",
+        "early-left",
+        "actuator-stuck",
+        "actuator-bias",
+    )
+    tick_in_fault = False
+    encode = [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality]
+    while events:
+        t, _, kind = heapq.heappop(events)
+        while now < t:
+            dt = min(physics_dt, t - now)
+            step(state, executed, dt, vehicle, grip=faults.grip_at(now))
+            now += dt
+        s_now, lateral = road.project(state.x, state.y, state.s_hint)
+        faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)
+        stamp_ns = T0_NS + round(t * 1e9)
+        if kind == "steering":
+            good = controller.command(state, road, vehicle)
+            published = faults.controller_output(t, good)
+            executed = faults.actuator(t, published)
+            tick_in_fault = faults.window is not None and faults.window.active(t)
+            message = {
+                "header": {"stamp": stamp(stamp_ns), "frame_id": "base_link"},
+                "drive": {"steering_angle": published, "speed": state.speed},
+            }
+            writer.write(STEERING_TOPIC, stamp_ns + 400_000, message)
+            continue
+        image = renderer.render(state.x, state.y, state.yaw, s_now, t)
+        fault = faults.camera(t)
+        if fault is None:
+            frozen = image
+        image = _apply_sensor_fault(fault, image, frozen, rng)
+        header = {"stamp": stamp(stamp_ns), "frame_id": "camera"}
+        if config.raw:
+            body: dict[str, Any] = {
+                "height": image.shape[0],
+                "width": image.shape[1],
+                "encoding": "rgb8",
+                "step": image.shape[1] * 3,
+                "data": image.tobytes(),
+            }
+        else:
+            ok, buffer = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), encode)
+            assert ok
+            body = {"format": "jpeg", "data": buffer.tobytes()}
+        writer.write(camera_topic, stamp_ns + 4_000_000, {"header": header, **body})
+        truth.stamp_ns.append(stamp_ns)
+        truth.recorded.append(published)
+        truth.executed.append(executed * faults.grip_at(t))
+        truth.wheel.append(state.wheel_angle / vehicle.max_wheel_angle_rad)
+        truth.lateral_offset_m.append(lateral - vehicle.lane_offset_m)
+        truth.curvature.append(float(road.curvature_at(s_now)))
+        in_window = faults.window is not None and faults.window.active(t)
+        truth.in_fault.append(tick_in_fault if command_fault else in_window)
