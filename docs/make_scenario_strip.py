@@ -46,8 +46,9 @@ def main() -> None:
             onset_of_nominal = onset_of_nominal or onset
             row = strip_row(path, onset)
             label = np.full((120, 130, 3), 255, np.uint8)
-            cv2.putText(label, scenario, (4, 64), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1,
-                        cv2.LINE_AA)
+            cv2.putText(
+                label, scenario, (4, 64), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA
+            )
             rows.append(np.hstack([label, row]))
     out = Path(__file__).resolve().parent / "scenarios.png"
     cv2.imwrite(str(out), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
