@@ -205,6 +205,85 @@ def simulate_command(
     )
 
 
+train_app = typer.Typer(help="Train a monitor on nominal drives.", no_args_is_help=True)
+app.add_typer(train_app, name="train")
+
+DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
+
+
+def _check_device(device: str) -> None:
+    from .errors import UsageError
+
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise UsageError(f"--device must be cpu or cuda, not {device!r}")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise UsageError("--device cuda was asked for, but no CUDA device is available")
+
+
+@train_app.command("cfam")
+def train_cfam_command(
+    logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
+    preset: Annotated[str, typer.Option("--preset", help="paper or small.")] = "paper",
+    epochs: Annotated[int, typer.Option("--epochs")] = 12,
+    batch_size: Annotated[int, typer.Option("--batch-size")] = 64,
+    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    device: DeviceOption = "cpu",
+    false_alarm_rate: Annotated[
+        float,
+        typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
+    ] = 0.01,
+    window: Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")] = 10,
+    grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Train CFAM (the controller-focused monitor) and calibrate its threshold."""
+    from .train.cfam import CfamTrainOptions, train_cfam
+
+    with _user_errors():
+        _check_device(device)
+        options = CfamTrainOptions(
+            preset=preset,
+            epochs=epochs,
+            batch_size=batch_size,
+            lr=lr,
+            seed=seed,
+            device=device,
+            false_alarm_rate=false_alarm_rate,
+            window=window,
+            grid_size=grid_size,
+        )
+        try:
+            payload = train_cfam(
+                logs,
+                out,
+                options,
+                camera_topic=camera_topic,
+                steering_topic=steering_topic,
+                steering_field=steering_field,
+                time_source=time_source,
+            )
+        except ValueError as err:  # option values the model code refuses
+            from .errors import UsageError
+
+            raise UsageError(str(err)) from None
+    window_info = payload["window"]
+    losses = payload["provenance"]["final_losses"]
+    typer.echo(
+        f"wrote {out}: CFAM trained on {payload['provenance']['training_frames']} frames, "
+        f"threshold {payload['threshold']:.4f} (k={window_info['k']} of n={window_info['n']}), "
+        f"held-back median deviation {losses.get('val_median_deviation', float('nan')):.3f} "
+        "of the steering range"
+    )
+
+
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
     try:

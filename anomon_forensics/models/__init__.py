@@ -1,0 +1,1 @@
+"""The two monitors' networks (plain ``nn.Module`` classes with dataclass configs)."""

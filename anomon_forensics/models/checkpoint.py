@@ -1,0 +1,89 @@
+"""The only place that reads and writes model files.
+
+A model file is a dict of tensors and plain values (DESIGN.md section 4) saved with
+``torch.save`` and read back with ``torch.load(weights_only=True)``, so a file a user hands us
+is never unpickled into arbitrary objects.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from anomon_forensics.errors import ForensicsError
+
+FORMAT_NAME = "anomon-forensics-model"
+FORMAT_VERSION = 1
+PLAIN = (str, int, float, bool, type(None))
+
+
+class ModelFileError(ForensicsError):
+    """A model file is missing, damaged, of another kind, or holds non-plain objects."""
+
+    def __init__(self, path: Path | str, problem: str) -> None:
+        self.path = Path(path)
+        super().__init__(f"{self.path}: {problem}")
+
+
+def _check_plain(value: Any, where: str) -> None:
+    if isinstance(value, (torch.Tensor, PLAIN)):
+        return
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise TypeError(f"{where}: key {key!r} is not a string")
+            _check_plain(item, f"{where}.{key}")
+        return
+    if isinstance(value, (list, tuple)):
+        for index, item in enumerate(value):
+            _check_plain(item, f"{where}[{index}]")
+        return
+    raise TypeError(f"{where} is a {type(value).__name__}, not a tensor or plain value")
+
+
+def save_model(path: Path, kind: str, payload: dict[str, Any]) -> None:
+    """Write a model file atomically (a temporary file renamed into place)."""
+    record = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "kind": kind, **payload}
+    _check_plain(record, "model")
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        torch.save(record, tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def load_model(path: Path | str, kind: str) -> dict[str, Any]:
+    """Read a model file of ``kind`` (``cfam`` or ``sfam``), refusing anything else."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(path, "no such model file")
+    try:
+        record = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise ModelFileError(
+            path, "refused: the file holds objects other than tensors and plain values"
+        ) from err
+    except Exception as err:
+        raise ModelFileError(path, f"not a readable model file ({type(err).__name__})") from err
+    if not isinstance(record, dict) or record.get("format") != FORMAT_NAME:
+        raise ModelFileError(path, "not an anomon-forensics model file")
+    if record.get("version") != FORMAT_VERSION:
+        raise ModelFileError(path, f"model format version {record.get('version')} is not supported")
+    if record.get("kind") != kind:
+        raise ModelFileError(path, f"a {record.get('kind')} model, not a {kind} model")
+    return record
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

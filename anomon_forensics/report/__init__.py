@@ -1,0 +1,1 @@
+"""Report figures (plots.py, no I/O) and the HTML report."""

@@ -1,0 +1,1 @@
+"""Batched, exact curves over candidate commands: CFAM energies and SFAM dissimilarities."""

@@ -1,0 +1,128 @@
+"""CFAM energy curves: the discriminator's energy for every candidate command of every frame.
+
+Fast path (exact, eval mode only). The discriminator computes
+``out = w_o . act(W_h (f(x) + c(u)) + b_h) + b_o`` with the command branch ``c(u)`` independent
+of the image. Since ``W_h`` is linear, ``W_h (f + c_i) = W_h f + W_h c_i``: the image tower and
+``W_h f`` run once per frame, ``W_h c_i`` once per model and grid, and each candidate costs an
+add, an activation and a dot product.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import Tensor
+
+from anomon_forensics.models.cfam import Discriminator
+
+
+def images_to_tensor(images: npt.NDArray[np.uint8], device: torch.device | str = "cpu") -> Tensor:
+    """``(B, H, W, 3)`` uint8 RGB -> ``(B, 3, H, W)`` float32 in [0, 1]."""
+    tensor = torch.from_numpy(np.ascontiguousarray(images)).to(device)
+    return tensor.permute(0, 3, 1, 2).float().div_(255.0)
+
+
+class EnergyScorer:
+    """Energy curves of one discriminator over one grid of normalised commands ``(N,)``."""
+
+    def __init__(self, model: Discriminator, grid: Tensor, chunk: int = 256) -> None:
+        self.model = model.eval()
+        self.chunk = chunk
+        weight = model.output.weight
+        self.grid = grid.to(device=weight.device, dtype=weight.dtype)
+        with torch.inference_mode():
+            branch = model.command_branch(self.grid)  # (N, feature)
+            self.grid_hidden = branch @ model.hidden.weight.T  # (N, hidden), W_h c_i
+
+    @torch.inference_mode()
+    def curves(self, images: Tensor) -> Tensor:
+        """``images: (F, 3, S, S)`` -> ``energy: (F, N)``."""
+        model = self.model
+        frame_hidden = model.hidden(model.tower(images))  # (F, hidden), W_h f + b_h
+        w_out = model.output.weight[0]  # (hidden,)
+        b_out = model.output.bias[0]
+        energies = []
+        for start in range(0, self.grid.numel(), self.chunk):
+            grid_hidden = self.grid_hidden[start : start + self.chunk]  # (n, hidden)
+            hidden = model.act(frame_hidden[:, None, :] + grid_hidden[None, :, :])  # (F, n, hidden)
+            out = hidden @ w_out + b_out  # (F, n)
+            energies.append((self.grid[start : start + self.chunk][None, :] - out) ** 2)
+        return torch.cat(energies, dim=1)
+
+
+@torch.inference_mode()
+def naive_energy_curves(model: Discriminator, images: Tensor, grid: Tensor) -> Tensor:
+    """Reference path: one full discriminator forward per candidate, ``(F, N)``."""
+    model.eval()
+    columns = []
+    for u in grid.to(images.dtype):
+        batch = u.expand(images.shape[0]).to(images.device)
+        columns.append(model(batch, images))
+    return torch.stack(columns, dim=1)
+
+
+@dataclass
+class CurveScores:
+    """Per frame: the best candidate (recorded units) and its deviation from the recorded one."""
+
+    best: npt.NDArray[np.float64]
+    deviation: npt.NDArray[np.float64]
+
+
+def score_curves(
+    curves: npt.NDArray[np.floating],
+    grid: npt.NDArray[np.float64],
+    recorded: npt.NDArray[np.float64],
+) -> CurveScores:
+    """``curves: (F, N)`` (lower is better), ``grid: (N,)`` and ``recorded: (F,)`` in recorded
+    units -> argmin command and ``|recorded - argmin|`` (NaN where the recorded one is)."""
+    best = grid[np.argmin(curves, axis=1)]
+    return CurveScores(best=best, deviation=np.abs(recorded - best))
+
+
+class CfamMonitor:
+    """A trained CFAM model file, ready to score frames.
+
+    ``score(images, recorded)`` with ``images: (B, S, S, 3)`` uint8 at :attr:`image_size` and
+    ``recorded: (B,)`` commands returns ``energy (B, N)`` and the per-frame scores.
+    """
+
+    def __init__(self, record: dict[str, object], device: str = "cpu") -> None:
+        from anomon_forensics.models.cfam import CfamConfig
+        from anomon_forensics.models.steering import SteeringScale
+
+        config = CfamConfig.from_dict(dict(record["config"]))  # type: ignore[call-overload]
+        self.record = record
+        self.device = torch.device(device)
+        self.model = Discriminator(config)
+        self.model.load_state_dict(record["state_dict"])  # type: ignore[arg-type]
+        self.model.to(self.device).eval()
+        steering: dict[str, float] = record["steering"]  # type: ignore[assignment]
+        self.scale = SteeringScale(float(steering["low"]), float(steering["high"]))
+        self.image_size = (config.image_size, config.image_size)
+        self.set_grid(int(steering["grid_size"]))
+        self.threshold = float(record["threshold"])  # type: ignore[arg-type]
+        window: dict[str, int] = record["window"]  # type: ignore[assignment]
+        self.k, self.n = int(window["k"]), int(window["n"])
+
+    @classmethod
+    def load(cls, path: str | object, device: str = "cpu") -> CfamMonitor:
+        from pathlib import Path
+
+        from anomon_forensics.models.checkpoint import load_model
+
+        return cls(load_model(Path(str(path)), "cfam"), device)
+
+    def set_grid(self, size: int) -> None:
+        """Use ``size`` equally spaced candidates over the training range."""
+        normalised, self.grid = self.scale.grid(size)
+        self.scorer = EnergyScorer(self.model, normalised)
+
+    def score(
+        self, images: npt.NDArray[np.uint8], recorded: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float32], CurveScores]:
+        energy = self.scorer.curves(images_to_tensor(images, self.device)).cpu().numpy()
+        return energy, score_curves(energy, self.grid, recorded)

@@ -1,0 +1,1 @@
+"""Training loops for both monitors, and the calibration that follows them."""

@@ -1,0 +1,225 @@
+"""Training CFAM (paper III-A): D and G together, then threshold and window calibration.
+
+L_D = D(u, x) + [m - D(G(z, x), x)]^+ and L_G = D(G(z, x), x), per sample, with Adam.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from anomon_forensics import __version__
+from anomon_forensics.detect import calibrate
+from anomon_forensics.errors import UsageError
+from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
+from anomon_forensics.models.checkpoint import save_model
+from anomon_forensics.models.steering import SteeringScale
+from anomon_forensics.scoring.energy import EnergyScorer, images_to_tensor, score_curves
+
+from .data import FrameSet, load_frames
+from .progress import TrainingProgress
+
+
+@dataclass(frozen=True)
+class CfamTrainOptions:
+    preset: str = "paper"
+    epochs: int = 12
+    batch_size: int = 64
+    lr: float = 1e-3
+    seed: int = 0
+    device: str = "cpu"
+    held_back_fraction: float = 0.2
+    false_alarm_rate: float = 0.01
+    window: int = 10
+    grid_size: int = 15
+    augment: bool = True
+    quiet: bool = False
+
+
+def augment(images: Tensor, generator: torch.Generator) -> Tensor:
+    """Random brightness and contrast per sample, ``(B, 3, S, S)`` in [0, 1]."""
+    batch = images.shape[0]
+    contrast = 0.7 + 0.6 * torch.rand(batch, 1, 1, 1, generator=generator)
+    brightness = 0.3 * (torch.rand(batch, 1, 1, 1, generator=generator) - 0.5)
+    contrast, brightness = contrast.to(images.device), brightness.to(images.device)
+    mean = images.mean(dim=(1, 2, 3), keepdim=True)
+    return ((images - mean) * contrast + mean + brightness).clamp_(0.0, 1.0)
+
+
+class CfamTrainer:
+    """Holds the networks, optimisers and data of one training run."""
+
+    def __init__(self, frames: FrameSet, options: CfamTrainOptions) -> None:
+        self.frames = frames
+        self.options = options
+        self.config = CfamConfig.preset(options.preset)
+        self.device = torch.device(options.device)
+        torch.manual_seed(options.seed)
+        self.generator_rng = torch.Generator().manual_seed(options.seed)
+        self.discriminator = Discriminator(self.config).to(self.device)
+        self.generator = Generator(self.config).to(self.device)
+        betas = (0.5, 0.999)
+        self.opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=options.lr, betas=betas)
+        self.opt_g = torch.optim.Adam(self.generator.parameters(), lr=options.lr, betas=betas)
+        self.scale = SteeringScale.fit(frames.steering[~frames.held_back])
+        self.train_index = np.flatnonzero(~frames.held_back)
+        self.val_index = np.flatnonzero(frames.held_back)
+        self.epoch = 0
+        self.history: list[dict[str, float]] = []
+
+    def _batch(self, index: np.ndarray, train: bool) -> tuple[Tensor, Tensor]:
+        x = images_to_tensor(self.frames.images[index], self.device)
+        if train and self.options.augment:
+            x = augment(x, self.generator_rng)
+        u = self.scale.normalise(torch.from_numpy(self.frames.steering[index]).float())
+        return u.to(self.device), x
+
+    def train_step(self, u: Tensor, x: Tensor) -> dict[str, float]:
+        margin = self.config.margin
+        z = self.generator.sample_noise(x.shape[0], self.generator_rng)
+        fake = self.generator(z, x).detach()
+        real_energy = self.discriminator(u, x)
+        fake_energy = self.discriminator(fake, x)
+        loss_d = (real_energy + torch.relu(margin - fake_energy)).mean()
+        self.opt_d.zero_grad(set_to_none=True)
+        loss_d.backward()
+        self.opt_d.step()
+        z = self.generator.sample_noise(x.shape[0], self.generator_rng)
+        loss_g = self.discriminator(self.generator(z, x), x).mean()
+        self.opt_g.zero_grad(set_to_none=True)
+        loss_g.backward()
+        self.opt_g.step()
+        return {"loss_d": float(loss_d.detach()), "loss_g": float(loss_g.detach())}
+
+    def run_epoch(self, progress: TrainingProgress) -> dict[str, float]:
+        self.discriminator.train()
+        self.generator.train()
+        order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train_index)
+        size = self.options.batch_size
+        totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
+        batches = 0
+        for start in range(0, order.size - 1, size):
+            index = order[start : start + size]
+            if index.size < 2:  # batch norm needs two samples
+                continue
+            losses = self.train_step(*self._batch(index, train=True))
+            for key, value in losses.items():
+                totals[key] += value
+            batches += 1
+            progress.step(losses)
+        self.epoch += 1
+        summary = {k: v / max(batches, 1) for k, v in totals.items()}
+        summary.update(self.validate())
+        self.history.append(summary)
+        return summary
+
+    def batches_per_epoch(self) -> int:
+        return max(1, int(np.ceil(self.train_index.size / self.options.batch_size)))
+
+    @torch.inference_mode()
+    def held_back_curves(self) -> tuple[np.ndarray, np.ndarray]:
+        """Energy curves ``(V, N)`` of the held-back frames and the grid in recorded units."""
+        grid, grid_values = self.scale.grid(self.options.grid_size)
+        scorer = EnergyScorer(self.discriminator, grid)
+        curves = []
+        for start in range(0, self.val_index.size, 256):
+            index = self.val_index[start : start + 256]
+            _, x = self._batch(index, train=False)
+            curves.append(scorer.curves(x).cpu().numpy())
+        self.discriminator.train()
+        return np.concatenate(curves), grid_values
+
+    def validate(self) -> dict[str, float]:
+        curves, grid_values = self.held_back_curves()
+        recorded = self.frames.steering[self.val_index]
+        scores = score_curves(curves, grid_values, recorded)
+        return {"val_median_deviation": float(np.median(scores.deviation)) / self.scale.span}
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "discriminator": self.discriminator.state_dict(),
+            "generator": self.generator.state_dict(),
+            "opt_d": self.opt_d.state_dict(),
+            "opt_g": self.opt_g.state_dict(),
+            "epoch": self.epoch,
+            "history": self.history,
+            "rng": self.generator_rng.get_state(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.discriminator.load_state_dict(state["discriminator"])
+        self.generator.load_state_dict(state["generator"])
+        self.opt_d.load_state_dict(state["opt_d"])
+        self.opt_g.load_state_dict(state["opt_g"])
+        self.epoch = int(state["epoch"])
+        self.history = list(state["history"])
+        self.generator_rng.set_state(state["rng"])
+
+
+def train_cfam(
+    paths: list[Path], out: Path, options: CfamTrainOptions, **drive_options: Any
+) -> dict[str, Any]:
+    """Train on nominal drives, calibrate on their held-back part, write the model file.
+
+    A resume file ``OUT.resume.pt`` is written after every epoch and picked up by a later run
+    with the same logs and options; it is removed when the model is complete.
+    """
+    if options.epochs < 1:
+        raise UsageError("--epochs must be at least 1")
+    if options.grid_size < 2:
+        raise UsageError("the steering grid needs at least 2 candidates")
+    config = CfamConfig.preset(options.preset)
+    size = (config.image_size, config.image_size)
+    frames = load_frames(paths, size, options.held_back_fraction, **drive_options)
+    trainer = CfamTrainer(frames, options)
+    resume = out.with_name(out.name + ".resume.pt")
+    fingerprint = {"logs": [log["sha256"] for log in frames.logs], "options": asdict(options)}
+    if resume.is_file():
+        state = torch.load(resume, map_location=trainer.device, weights_only=True)
+        if state.get("fingerprint") == fingerprint:
+            trainer.restore(state)
+    with TrainingProgress(
+        "cfam", options.epochs, trainer.batches_per_epoch(), options.quiet
+    ) as bar:
+        while trainer.epoch < options.epochs:
+            summary = trainer.run_epoch(bar)
+            bar.epoch(trainer.epoch, summary)
+            torch.save({**trainer.state(), "fingerprint": fingerprint}, resume)
+    curves, grid_values = trainer.held_back_curves()
+    scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
+    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
+    payload = {
+        "tool_version": __version__,
+        "config": config.as_dict(),
+        "state_dict": trainer.discriminator.cpu().state_dict(),
+        "generator_state_dict": trainer.generator.cpu().state_dict(),
+        "steering": {
+            "low": trainer.scale.low,
+            "high": trainer.scale.high,
+            "grid_size": options.grid_size,
+            "field": frames.logs[0]["steering_field"],
+        },
+        "image_size": [config.image_size, config.image_size],
+        "frame_interval_ns": frames.frame_interval_ns,
+        "threshold": calibration.threshold,
+        "window": {"k": calibration.k, "n": calibration.n},
+        "calibration": calibration.as_dict(),
+        "provenance": {
+            "logs": frames.logs,
+            "epochs": trainer.epoch,
+            "seed": options.seed,
+            "options": asdict(options),
+            "final_losses": trainer.history[-1] if trainer.history else {},
+            "history": trainer.history,
+            "training_frames": int(trainer.train_index.size),
+            "held_back_frames": int(trainer.val_index.size),
+        },
+    }
+    save_model(out, "cfam", payload)
+    resume.unlink(missing_ok=True)
+    return payload

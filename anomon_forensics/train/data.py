@@ -1,0 +1,123 @@
+"""Training frames read from nominal drives, split by time into training and held-back parts."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from anomon_forensics.drive import open_drive
+from anomon_forensics.errors import UsageError
+
+
+@dataclass
+class FrameSet:
+    """Frames of one or more drives in time order per drive.
+
+    ``images: (F, H, W, 3)`` uint8 RGB; ``steering``, ``steering_next``: ``(F,)``;
+    ``log_index``: ``(F,)`` which input log each frame came from; ``held_back``: ``(F,)`` True
+    for the last part of every log (the validation and calibration frames).
+    """
+
+    images: npt.NDArray[np.uint8]
+    steering: npt.NDArray[np.float64]
+    steering_next: npt.NDArray[np.float64]
+    stamp_ns: npt.NDArray[np.int64]
+    log_index: npt.NDArray[np.int64]
+    held_back: npt.NDArray[np.bool_]
+    after_gap: npt.NDArray[np.bool_]
+    frame_interval_ns: int
+    logs: list[dict[str, Any]]
+
+    def __len__(self) -> int:
+        return int(self.steering.size)
+
+
+def path_sha256(path: Path) -> str:
+    """SHA-256 of a log file, or of a bag folder's files in name order."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            digest.update(file.relative_to(path).as_posix().encode())
+        with file.open("rb") as stream:
+            for block in iter(lambda: stream.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def load_frames(
+    paths: list[Path],
+    size: tuple[int, int],
+    held_back_fraction: float = 0.2,
+    **options: Any,
+) -> FrameSet:
+    """Decode every aligned frame of ``paths`` at ``size = (width, height)``.
+
+    Frames without a command are dropped. The last ``held_back_fraction`` of each drive (by
+    time) is marked held back, so validation never sees frames next to training ones.
+    """
+    if not paths:
+        raise UsageError("give at least one log to train on")
+    if not 0.0 < held_back_fraction < 1.0:
+        raise UsageError("the held-back fraction must be between 0 and 1")
+    parts: dict[str, list[Any]] = {
+        k: []
+        for k in (
+            "images",
+            "steering",
+            "steering_next",
+            "stamp_ns",
+            "log_index",
+            "held_back",
+            "after_gap",
+        )
+    }
+    intervals = []
+    logs = []
+    for index, path in enumerate(paths):
+        with open_drive(path, **options) as drive:
+            plan = drive.plan
+            images = np.empty((len(plan), size[1], size[0], 3), dtype=np.uint8)
+            decoded = np.zeros(len(plan), dtype=bool)
+            for batch in drive.batches(size=size, batch_size=128):
+                images[batch.index] = batch.images
+                decoded[batch.index] = True
+            keep = decoded & np.isfinite(plan.steering)
+            position = np.linspace(0.0, 1.0, len(plan), endpoint=False)
+            parts["images"].append(images[keep])
+            parts["steering"].append(plan.steering[keep])
+            parts["steering_next"].append(plan.steering_next[keep])
+            parts["stamp_ns"].append(plan.stamp_ns[keep])
+            parts["log_index"].append(np.full(int(keep.sum()), index, dtype=np.int64))
+            parts["held_back"].append(position[keep] >= 1.0 - held_back_fraction)
+            parts["after_gap"].append(plan.after_gap[keep])
+            intervals.append(plan.quality.median_frame_interval_ns)
+            logs.append(
+                {
+                    "path": str(path),
+                    "sha256": path_sha256(path),
+                    "frames": int(keep.sum()),
+                    "camera_topic": plan.selection.camera_topic,
+                    "steering_topic": plan.selection.steering_topic,
+                    "steering_field": plan.selection.steering_field,
+                }
+            )
+    frames = FrameSet(
+        images=np.concatenate(parts["images"]),
+        steering=np.concatenate(parts["steering"]),
+        steering_next=np.concatenate(parts["steering_next"]),
+        stamp_ns=np.concatenate(parts["stamp_ns"]),
+        log_index=np.concatenate(parts["log_index"]),
+        held_back=np.concatenate(parts["held_back"]),
+        after_gap=np.concatenate(parts["after_gap"]),
+        frame_interval_ns=int(np.median(intervals)),
+        logs=logs,
+    )
+    if (~frames.held_back).sum() < 8 or frames.held_back.sum() < 4:
+        raise UsageError(f"too few frames with a steering command to train on ({len(frames)})")
+    return frames

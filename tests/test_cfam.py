@@ -1,0 +1,176 @@
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator, ImageTower
+from anomon_forensics.models.checkpoint import ModelFileError, load_model, save_model
+from anomon_forensics.scoring.energy import (
+    CfamMonitor,
+    EnergyScorer,
+    naive_energy_curves,
+    score_curves,
+)
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.train.cfam import CfamTrainer, CfamTrainOptions, train_cfam
+from anomon_forensics.train.data import load_frames
+
+
+def randomised(model: torch.nn.Module, seed: int, scale: float = 0.1) -> torch.nn.Module:
+    """Random weights and batch-norm statistics, so eval mode is not an identity."""
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for tensor in [*model.parameters(), *model.buffers()]:
+            if tensor.dtype.is_floating_point:
+                tensor.copy_(torch.randn(tensor.shape, generator=generator) * scale)
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_var.abs_().add_(0.5)
+    return model
+
+
+def test_paper_architecture_shapes() -> None:
+    config = CfamConfig()
+    tower = ImageTower(config)
+    convs = [m for m in tower.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [8, 16, 32, 64, 128, 256]
+    assert all(c.kernel_size == (4, 4) and c.stride == (2, 2) for c in convs)
+    assert isinstance(tower.layers[0], torch.nn.BatchNorm2d)
+    assert isinstance(tower.layers[-1], torch.nn.Tanh)
+    assert tower(torch.rand(2, 3, 128, 128)).shape == (2, 1024)
+    disc, gen = Discriminator(config).eval(), Generator(config).eval()
+    x = torch.rand(3, 3, 128, 128)
+    assert disc(torch.zeros(3), x).shape == (3,)
+    assert (disc(torch.zeros(3), x) >= 0).all()
+    sample = gen(gen.sample_noise(3), x)
+    assert sample.shape == (3,)
+    assert sample.abs().max() <= 1
+
+
+@pytest.mark.parametrize("n", [2, 15, 101, 1001])
+def test_fast_energy_curves_equal_the_naive_path(n: int) -> None:
+    config = CfamConfig.small()
+    model = randomised(Discriminator(config), seed=n).eval()
+    images = torch.rand(5, 3, config.image_size, config.image_size)
+    grid = torch.linspace(-1, 1, n)
+    fast = EnergyScorer(model, grid, chunk=64).curves(images)
+    naive = naive_energy_curves(model, images, grid)
+    assert fast.shape == (5, n)
+    assert naive.std() > 1e-3  # the curves are not flat
+    torch.testing.assert_close(fast, naive, atol=1e-5, rtol=0)
+
+
+def test_fast_path_is_algebraically_exact_in_float64() -> None:
+    config = CfamConfig.small()
+    model = randomised(Discriminator(config), seed=9, scale=0.5).double().eval()
+    images = torch.rand(4, 3, config.image_size, config.image_size, dtype=torch.float64)
+    grid = torch.linspace(-1, 1, 33, dtype=torch.float64)
+    fast = EnergyScorer(model, grid).curves(images)
+    torch.testing.assert_close(fast, naive_energy_curves(model, images, grid), atol=1e-10, rtol=0)
+
+
+def test_fast_path_on_the_paper_network() -> None:
+    model = randomised(Discriminator(CfamConfig()), seed=3).eval()
+    images = torch.rand(2, 3, 128, 128)
+    grid = torch.linspace(-1, 1, 15)
+    torch.testing.assert_close(
+        EnergyScorer(model, grid).curves(images),
+        naive_energy_curves(model, images, grid),
+        atol=1e-5,
+        rtol=0,
+    )
+
+
+def test_score_curves_takes_the_argmin() -> None:
+    curves = np.array([[3.0, 1.0, 2.0], [0.0, 5.0, 5.0]])
+    scores = score_curves(curves, np.array([-1.0, 0.0, 1.0]), np.array([1.0, 0.5]))
+    assert scores.best.tolist() == [0.0, -1.0]
+    assert scores.deviation.tolist() == [1.0, 1.5]
+
+
+@pytest.fixture(scope="module")
+def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("cfam") / "nominal.mcap"
+    simulate(path, SimConfig(seconds=16, width=64, height=48, seed=21))
+    return path
+
+
+def test_a_short_training_lowers_the_discriminator_loss(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    trainer = CfamTrainer(frames, CfamTrainOptions(preset="small", batch_size=32, quiet=True))
+    index = trainer.train_index[:32]
+    u, x = trainer._batch(index, train=False)
+    with torch.no_grad():
+        before = float(trainer.discriminator.eval()(u, x).mean())
+    for _ in range(60):
+        batch = np.random.default_rng(len(trainer.history)).choice(trainer.train_index, 32)
+        trainer.train_step(*trainer._batch(batch, train=True))
+    with torch.no_grad():
+        after = float(trainer.discriminator.eval()(u, x).mean())
+    assert after < 0.5 * before
+
+
+def test_train_writes_a_loadable_calibrated_model(nominal_drive: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cfam.pt"
+    options = CfamTrainOptions(preset="small", epochs=2, batch_size=32, quiet=True)
+    payload = train_cfam([nominal_drive], out, options)
+    assert not (tmp_path / "cfam.pt.resume.pt").exists()
+    record = load_model(out, "cfam")
+    assert record["threshold"] == payload["threshold"] > 0
+    assert 2 <= record["window"]["k"] <= record["window"]["n"] == 10
+    assert record["provenance"]["logs"][0]["sha256"]
+    assert record["steering"]["grid_size"] == 15
+    monitor = CfamMonitor.load(out)
+    energy, scores = monitor.score(np.zeros((3, 32, 32, 3), np.uint8), np.zeros(3))
+    assert energy.shape == (3, 15)
+    assert scores.deviation.shape == (3,)
+    monitor.set_grid(101)
+    assert monitor.score(np.zeros((1, 32, 32, 3), np.uint8), np.zeros(1))[0].shape == (1, 101)
+
+
+def test_training_resumes_from_its_checkpoint(nominal_drive: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cfam.pt"
+    one = CfamTrainOptions(preset="small", epochs=1, batch_size=32, quiet=True)
+    frames = load_frames([nominal_drive], (32, 32))
+    trainer = CfamTrainer(frames, one)
+    from anomon_forensics.train.progress import TrainingProgress
+
+    with TrainingProgress("cfam", 1, 1, quiet=True) as bar:
+        trainer.run_epoch(bar)
+    from dataclasses import asdict, replace
+
+    two = replace(one, epochs=2)
+    fingerprint = {"logs": [log["sha256"] for log in frames.logs], "options": asdict(two)}
+    torch.save({**trainer.state(), "fingerprint": fingerprint}, tmp_path / "cfam.pt.resume.pt")
+    payload = train_cfam([nominal_drive], out, two)
+    assert payload["provenance"]["epochs"] == 2
+    assert len(payload["provenance"]["history"]) == 2
+    assert payload["provenance"]["history"][0] == trainer.history[0]
+
+
+class Sneaky:
+    def __reduce__(self) -> tuple[object, ...]:
+        return (print, ("unpickled!",))
+
+
+def test_a_model_file_with_objects_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "anomon-forensics-model", "payload": Sneaky()}, path)
+    with pytest.raises(ModelFileError, match="other than tensors and plain values"):
+        load_model(path, "cfam")
+
+
+def test_model_files_of_another_kind_or_format_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "m.pt"
+    save_model(path, "sfam", {"x": torch.zeros(1)})
+    with pytest.raises(ModelFileError, match="a sfam model, not a cfam model"):
+        load_model(path, "cfam")
+    (tmp_path / "junk.pt").write_bytes(pickle.dumps([1, 2]))
+    with pytest.raises(ModelFileError):
+        load_model(tmp_path / "junk.pt", "cfam")
+    with pytest.raises(TypeError, match="not a tensor or plain value"):
+        save_model(path, "cfam", {"bad": object()})
