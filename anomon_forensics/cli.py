@@ -284,6 +284,75 @@ def train_cfam_command(
     )
 
 
+@train_app.command("sfam")
+def train_sfam_command(
+    logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
+    preset: Annotated[str, typer.Option("--preset", help="paper, fast or small.")] = "fast",
+    epochs: Annotated[int, typer.Option("--epochs", help="Stage-1 epochs.")] = 6,
+    adversarial_epochs: Annotated[
+        int, typer.Option("--adversarial-epochs", help="Stage-2 epochs.")
+    ] = 1,
+    batch_size: Annotated[int, typer.Option("--batch-size")] = 16,
+    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
+    stride: Annotated[
+        int, typer.Option("--stride", help="Train at every stride-th frame of the logs.")
+    ] = 1,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    device: DeviceOption = "cpu",
+    false_alarm_rate: Annotated[
+        float,
+        typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
+    ] = 0.01,
+    window: Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")] = 10,
+    grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Train SFAM (the system-focused monitor) in two stages and calibrate its threshold."""
+    from .errors import UsageError
+    from .train.sfam import SfamTrainOptions, train_sfam
+
+    with _user_errors():
+        _check_device(device)
+        options = SfamTrainOptions(
+            preset=preset,
+            epochs=epochs,
+            adversarial_epochs=adversarial_epochs,
+            batch_size=batch_size,
+            lr=lr,
+            stride=stride,
+            seed=seed,
+            device=device,
+            false_alarm_rate=false_alarm_rate,
+            window=window,
+            grid_size=grid_size,
+        )
+        try:
+            payload = train_sfam(
+                logs,
+                out,
+                options,
+                camera_topic=camera_topic,
+                steering_topic=steering_topic,
+                steering_field=steering_field,
+                time_source=time_source,
+            )
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    quality = payload["quality"]
+    window_info = payload["window"]
+    typer.echo(
+        f"wrote {out}: SFAM trained on {payload['provenance']['training_sequences']} sequences, "
+        f"threshold {payload['threshold']:.4f} (k={window_info['k']} of n={window_info['n']}); "
+        f"held-back DSSIM {quality['held_back_dssim']:.4f} vs copy-last-frame "
+        f"{quality['held_back_copy_last_dssim']:.4f}, spread across candidates "
+        f"{quality['held_back_dssim_spread']:.4f}"
+    )
+
+
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
     try:

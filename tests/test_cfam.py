@@ -85,11 +85,15 @@ def test_fast_path_on_the_paper_network() -> None:
     )
 
 
-def test_score_curves_takes_the_argmin() -> None:
-    curves = np.array([[3.0, 1.0, 2.0], [0.0, 5.0, 5.0]])
-    scores = score_curves(curves, np.array([-1.0, 0.0, 1.0]), np.array([1.0, 0.5]))
-    assert scores.best.tolist() == [0.0, -1.0]
-    assert scores.deviation.tolist() == [1.0, 1.5]
+def test_score_curves_takes_the_refined_minimum() -> None:
+    grid = np.linspace(-1.0, 1.0, 15)
+    parabola = (grid - 0.33) ** 2  # minimum between grid points
+    curves = np.stack([parabola, (grid + 1.5) ** 2, np.abs(grid)])
+    scores = score_curves(curves, grid, np.array([0.0, 0.5, 0.2]))
+    assert scores.best[0] == pytest.approx(0.33, abs=1e-9)  # exact for a parabola
+    assert scores.best[1] == -1.0  # at the end of the grid: the end point
+    assert scores.best[2] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(scores.deviation, [0.33, 1.5, 0.2], atol=1e-9)
 
 
 @pytest.fixture(scope="module")

@@ -77,7 +77,7 @@ def test_late_right_holds_straight_into_a_right_bend_and_leaves_the_lane(
     assert np.all(f["recorded"][inside] == 0.0)
     assert np.mean(f["curvature"][inside] < -0.005) > 0.8  # the road bends right
     before = np.arange(inside.size) < np.argmax(inside)
-    assert np.abs(f["lateral_offset_m"][before]).max() < 0.5
+    assert np.abs(f["lateral_offset_m"][before]).max() < 0.85
     assert f["lateral_offset_m"][inside].max() > 1.0  # drifted left, out of its lane
     np.testing.assert_array_equal(f["recorded"], f["executed"])  # a controller fault
     assert truth["monitors"] == ["cfam"]

@@ -72,14 +72,36 @@ class CurveScores:
     deviation: npt.NDArray[np.float64]
 
 
+def curve_minimum(
+    curves: npt.NDArray[np.floating], grid: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """The minimum of each curve ``(F, N)`` over an equally spaced ``grid: (N,)``, refined
+    between grid points by the parabola through the lowest sample and its neighbours (at the
+    ends of the grid, the end point)."""
+    values = np.asarray(curves, dtype=np.float64)
+    index = np.argmin(values, axis=1)
+    best = grid[index].astype(np.float64)
+    inner = (index > 0) & (index < grid.size - 1)
+    if grid.size >= 3 and inner.any():
+        rows = np.flatnonzero(inner)
+        k = index[inner]
+        left, mid, right = values[rows, k - 1], values[rows, k], values[rows, k + 1]
+        curvature = left - 2 * mid + right
+        shift = np.where(
+            curvature > 0, 0.5 * (left - right) / np.where(curvature > 0, curvature, 1), 0
+        )
+        best[rows] += np.clip(shift, -0.5, 0.5) * (grid[1] - grid[0])
+    return best
+
+
 def score_curves(
     curves: npt.NDArray[np.floating],
     grid: npt.NDArray[np.float64],
     recorded: npt.NDArray[np.float64],
 ) -> CurveScores:
     """``curves: (F, N)`` (lower is better), ``grid: (N,)`` and ``recorded: (F,)`` in recorded
-    units -> argmin command and ``|recorded - argmin|`` (NaN where the recorded one is)."""
-    best = grid[np.argmin(curves, axis=1)]
+    units -> the curve's minimum and ``|recorded - minimum|`` (NaN where the recorded one is)."""
+    best = curve_minimum(curves, grid)
     return CurveScores(best=best, deviation=np.abs(recorded - best))
 
 

@@ -75,6 +75,9 @@ class SimConfig:
     fault_duration_s: float = 2.0
     raw: bool = False
     jpeg_quality: int = 90
+    #: Amplitude (command units) of the slowly varying disturbance on the wheels (crosswind,
+    #: road camber) that nominal driving corrects; it is environmental, not a fault.
+    disturbance: float = 0.08
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -268,6 +271,16 @@ def _run(
         t = k / config.steering_hz + abs(rng.normal(0, config.steering_jitter_s))
         events.append((t, k, "steering"))
     heapq.heapify(events)
+    # A smooth disturbance from a few incommensurate sinusoids (periods of 3 to 17 s).
+    periods = rng.uniform(3.0, 17.0, 4)
+    phases = rng.uniform(0, 2 * math.pi, 4)
+
+    def disturbance(at: float) -> float:
+        waves = sum(
+            math.sin(2 * math.pi * at / p + f) for p, f in zip(periods, phases, strict=True)
+        )
+        return config.disturbance * waves / 2.0
+
     now = 0.0
     published = 0.0
     executed = 0.0
@@ -286,7 +299,7 @@ def _run(
         t, _, kind = heapq.heappop(events)
         while now < t:
             dt = min(physics_dt, t - now)
-            step(state, executed, dt, vehicle, grip=faults.grip_at(now))
+            step(state, executed + disturbance(now), dt, vehicle, grip=faults.grip_at(now))
             now += dt
         s_now, lateral = road.project(state.x, state.y, state.s_hint)
         faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)

@@ -38,6 +38,8 @@ class CfamTrainOptions:
     window: int = 10
     grid_size: int = 15
     augment: bool = True
+    #: Weight of the contrastive term on uniformly drawn commands (0 turns it off).
+    contrastive: float = 1.0
     quiet: bool = False
 
 
@@ -71,6 +73,7 @@ class CfamTrainer:
         self.val_index = np.flatnonzero(frames.held_back)
         self.epoch = 0
         self.history: list[dict[str, float]] = []
+        self.best: dict[str, Any] | None = None  # the epoch with the best held-back deviation
 
     def _batch(self, index: np.ndarray, train: bool) -> tuple[Tensor, Tensor]:
         x = images_to_tensor(self.frames.images[index], self.device)
@@ -86,6 +89,17 @@ class CfamTrainer:
         real_energy = self.discriminator(u, x)
         fake_energy = self.discriminator(fake, x)
         loss_d = (real_energy + torch.relu(margin - fake_energy)).mean()
+        if self.options.contrastive > 0:
+            # Commands drawn over the whole range, pushed up by a margin that grows with their
+            # distance from the recorded one: the energy is shaped into a bowl around it,
+            # including where the generator's samples never go.
+            other = (torch.rand(u.shape, generator=self.generator_rng) * 2.4 - 1.2).to(u.device)
+            wanted = margin * torch.clamp((other - u).abs() / 0.5, max=1.0)
+            loss_d = (
+                loss_d
+                + self.options.contrastive
+                * torch.relu(wanted - self.discriminator(other, x)).mean()
+            )
         self.opt_d.zero_grad(set_to_none=True)
         loss_d.backward()
         self.opt_d.step()
@@ -116,7 +130,19 @@ class CfamTrainer:
         summary = {k: v / max(batches, 1) for k, v in totals.items()}
         summary.update(self.validate())
         self.history.append(summary)
+        score = summary["val_median_deviation"]
+        if self.best is None or score < self.best["score"]:
+            self.best = {
+                "score": score,
+                "epoch": self.epoch,
+                "discriminator": {k: v.clone() for k, v in self.discriminator.state_dict().items()},
+            }
         return summary
+
+    def use_best(self) -> None:
+        """Keep the discriminator of the epoch with the lowest held-back median deviation."""
+        if self.best is not None:
+            self.discriminator.load_state_dict(self.best["discriminator"])
 
     def batches_per_epoch(self) -> int:
         return max(1, int(np.ceil(self.train_index.size / self.options.batch_size)))
@@ -149,6 +175,7 @@ class CfamTrainer:
             "epoch": self.epoch,
             "history": self.history,
             "rng": self.generator_rng.get_state(),
+            "best": self.best,
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -159,6 +186,7 @@ class CfamTrainer:
         self.epoch = int(state["epoch"])
         self.history = list(state["history"])
         self.generator_rng.set_state(state["rng"])
+        self.best = state.get("best")
 
 
 def train_cfam(
@@ -190,6 +218,7 @@ def train_cfam(
             summary = trainer.run_epoch(bar)
             bar.epoch(trainer.epoch, summary)
             torch.save({**trainer.state(), "fingerprint": fingerprint}, resume)
+    trainer.use_best()
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
     calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
@@ -212,6 +241,7 @@ def train_cfam(
         "provenance": {
             "logs": frames.logs,
             "epochs": trainer.epoch,
+            "best_epoch": trainer.best["epoch"] if trainer.best else trainer.epoch,
             "seed": options.seed,
             "options": asdict(options),
             "final_losses": trainer.history[-1] if trainer.history else {},

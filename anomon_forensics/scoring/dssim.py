@@ -1,0 +1,196 @@
+"""SFAM dissimilarity curves: DSSIM of the next frame predicted under each candidate command.
+
+Fast path (exact). The recurrent state after ``x_{t-3..t}`` does not depend on the candidate,
+so it is computed once per frame; only the last, top-down-only pass is replicated. Inside it,
+every ConvLSTM gate convolution over ``[E_l, down, R_l]`` is split by linearity into the part
+over ``E_l`` and ``R_l`` (shared, once per frame) and the part over ``down`` (per candidate);
+at the top layer ``down`` is the tiled command, whose convolution is ``u`` times a map
+computed once per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import cast
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from anomon_forensics.models.sfam import PredNet, PredNetState
+
+from .ssim import dssim
+
+
+@dataclass
+class _SplitConv:
+    """A gate convolution split by input channels into shared and per-candidate parts."""
+
+    shared_weight: Tensor  # over [E_l, R_l]
+    down_weight: Tensor  # over up(R_{l+1}) or the tiled command
+    bias: Tensor
+
+
+class DssimScorer:
+    """DSSIM curves of one PredNet over a grid of normalised commands ``(M,)``."""
+
+    def __init__(self, model: PredNet, grid: Tensor) -> None:
+        self.model = model.eval()
+        config = model.config
+        convs = [cast(nn.Conv2d, conv) for conv in model.lstm]
+        weight = convs[0].weight
+        self.grid = grid.to(device=weight.device, dtype=weight.dtype)
+        self.splits = []
+        for layer, conv in enumerate(convs):
+            e_channels = 2 * config.channels[layer]
+            td = model.td_channels[layer]
+            w = conv.weight
+            shared = torch.cat([w[:, :e_channels], w[:, e_channels + td :]], dim=1)
+            bias = conv.bias
+            assert bias is not None
+            self.splits.append(_SplitConv(shared, w[:, e_channels : e_channels + td], bias))
+        top = config.layers - 1
+        h, w_ = config.size_at(top)
+        ones = torch.ones(1, 1, h, w_, device=weight.device, dtype=weight.dtype)
+        with torch.inference_mode():
+            # Convolution of a tiled command u is u times the convolution of ones (zero padding
+            # makes it a map, not a constant).
+            self.command_map = F.conv2d(ones, self.splits[top].down_weight, padding=1)[0]
+
+    @torch.inference_mode()
+    def predictions(self, frames: Tensor, actions: Tensor) -> Tensor:
+        """``frames: (B, 4, 3, H, W)``, ``actions: (B, 4)`` -> predicted next frames under every
+        candidate, ``(B, M, 3, H, W)``."""
+        model = self.model
+        state, _ = model.observe(frames, actions)
+        return self._last_pass(state)
+
+    def _last_pass(self, state: PredNetState) -> Tensor:
+        model = self.model
+        batch, count = state.r[0].shape[0], self.grid.numel()
+        r_down: Tensor | None = None
+        for layer in reversed(range(model.config.layers)):
+            split = self.splits[layer]
+            shared = F.conv2d(
+                torch.cat([state.e[layer], state.r[layer]], dim=1),
+                split.shared_weight,
+                split.bias,
+                padding=1,
+            )  # (B, 4R, h, w)
+            if r_down is None:  # the top layer: the command's part is u_i * map
+                per_candidate = self.grid.reshape(1, count, 1, 1, 1) * self.command_map
+            else:
+                up = F.interpolate(r_down, scale_factor=2, mode="nearest")
+                per_candidate = F.conv2d(up, split.down_weight, padding=1).unflatten(
+                    0, (batch, count)
+                )
+            gates = shared[:, None] + per_candidate  # (B, M, 4R, h, w)
+            r, _ = model.lstm_update(layer, gates, state.c[layer][:, None])
+            r_down = r.flatten(0, 1)  # (B * M, R, h, w)
+        assert r_down is not None
+        return model.predict_frame(r_down).unflatten(0, (batch, count))
+
+    def curves(self, frames: Tensor, actions: Tensor, target: Tensor) -> Tensor:
+        """DSSIM ``(B, M)`` of every candidate's prediction against ``target: (B, 3, H, W)``."""
+        predicted = self.predictions(frames, actions)
+        batch, count = predicted.shape[:2]
+        with torch.inference_mode():
+            expanded = target[:, None].expand_as(predicted)
+            values = dssim(predicted.flatten(0, 1), expanded.flatten(0, 1))
+        return values.reshape(batch, count)
+
+
+@torch.inference_mode()
+def naive_predictions(model: PredNet, frames: Tensor, actions: Tensor, grid: Tensor) -> Tensor:
+    """Reference path: the whole model run once per candidate, ``(B, M, 3, H, W)``."""
+    model.eval()
+    outputs = []
+    for u in grid.to(frames.dtype):
+        full = torch.cat([actions, u.expand(actions.shape[0], 1)], dim=1)
+        outputs.append(model(frames, full)[0])
+    return torch.stack(outputs, dim=1)
+
+
+@torch.inference_mode()
+def naive_dssim_curves(
+    model: PredNet, frames: Tensor, actions: Tensor, grid: Tensor, target: Tensor
+) -> Tensor:
+    predicted = naive_predictions(model, frames, actions, grid)
+    expanded = target[:, None].expand_as(predicted)
+    return dssim(predicted.flatten(0, 1), expanded.flatten(0, 1)).reshape(predicted.shape[:2])
+
+
+def frames_to_tensor(images: npt.NDArray[np.uint8], device: torch.device | str = "cpu") -> Tensor:
+    """``(..., H, W, 3)`` uint8 -> ``(..., 3, H, W)`` float32 in [0, 1]."""
+    tensor = torch.from_numpy(np.ascontiguousarray(images)).to(device)
+    return tensor.movedim(-1, -3).float().div_(255.0)
+
+
+class SfamMonitor:
+    """A trained SFAM model file, ready to score frame windows.
+
+    ``score(history, actions, target, recorded)``: ``history: (B, 4, H, W, 3)`` uint8 frames
+    ``x_{t-3..t}``, ``actions: (B, 4)`` their recorded commands, ``target: (B, H, W, 3)`` the real
+    ``x_{t+1}`` and ``recorded: (B,)`` the command for the transition, ``u_{t+1}``. Returns
+    ``dssim (B, M)`` and the per-frame scores.
+    """
+
+    def __init__(self, record: dict[str, object], device: str = "cpu") -> None:
+        from anomon_forensics.models.sfam import SfamConfig
+        from anomon_forensics.models.steering import SteeringScale
+
+        config = SfamConfig.from_dict(dict(record["config"]))  # type: ignore[call-overload]
+        self.record = record
+        self.config = config
+        self.device = torch.device(device)
+        self.model = PredNet(config)
+        self.model.load_state_dict(record["state_dict"])  # type: ignore[arg-type]
+        self.model.to(self.device).eval()
+        steering: dict[str, float] = record["steering"]  # type: ignore[assignment]
+        self.scale = SteeringScale(float(steering["low"]), float(steering["high"]))
+        self.image_size = (config.width, config.height)
+        self.frame_interval_ns = int(record["frame_interval_ns"])  # type: ignore[call-overload]
+        self.set_grid(int(steering["grid_size"]))
+        self.threshold = float(record["threshold"])  # type: ignore[arg-type]
+        window: dict[str, int] = record["window"]  # type: ignore[assignment]
+        self.k, self.n = int(window["k"]), int(window["n"])
+
+    @classmethod
+    def load(cls, path: str | object, device: str = "cpu") -> SfamMonitor:
+        from pathlib import Path
+
+        from anomon_forensics.models.checkpoint import load_model
+
+        return cls(load_model(Path(str(path)), "sfam"), device)
+
+    def set_grid(self, size: int) -> None:
+        normalised, self.grid = self.scale.grid(size)
+        self.scorer = DssimScorer(self.model, normalised)
+
+    def score(
+        self,
+        history: npt.NDArray[np.uint8],
+        actions: npt.NDArray[np.float64],
+        target: npt.NDArray[np.uint8],
+        recorded: npt.NDArray[np.float64],
+    ) -> tuple[npt.NDArray[np.float32], object]:
+        from .energy import score_curves
+
+        frames = frames_to_tensor(history, self.device)
+        normalised = self.scale.normalise(torch.from_numpy(actions).float()).to(self.device)
+        curves = self.scorer.curves(frames, normalised, frames_to_tensor(target, self.device))
+        values = curves.cpu().numpy()
+        return values, score_curves(values, self.grid, recorded)
+
+    @torch.inference_mode()
+    def predict(
+        self, history: npt.NDArray[np.uint8], actions: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.uint8]:
+        """The predicted next frame under ``actions: (B, 5)`` (the last is u_{t+1}),
+        ``(B, H, W, 3)`` uint8."""
+        frames = frames_to_tensor(history, self.device)
+        normalised = self.scale.normalise(torch.from_numpy(actions).float()).to(self.device)
+        prediction, _ = self.model(frames, normalised)
+        return (prediction.movedim(1, -1).cpu().numpy() * 255 + 0.5).astype(np.uint8)

@@ -1,0 +1,297 @@
+"""Training SFAM (paper III-B): error-representation minimisation, then adversarial training.
+
+Stage 1: ``0.1 * mean(E) - SSIM(pred, x_{t+1}) + 0.5 * SSIM(pred, x_t)`` under Adam at 1e-3;
+the last term keeps the predictor from copying the last frame. Stage 2: a spectrally
+normalised critic with 15 steering classes + "generated" (the semi-supervised K + 1 loss of
+Salimans et al. 2016); the predictor minimises a weighted sum, with weights drawn in [0, 1] at
+every step, of the real/fake cross entropy, the action cross entropy and KL(U || p(s | G)) on
+the 15-class softmax (Lee et al. 2018), plus the stage-1 loss that anchors it to the frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from anomon_forensics import __version__
+from anomon_forensics.detect import calibrate
+from anomon_forensics.errors import UsageError
+from anomon_forensics.models.checkpoint import save_model
+from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
+from anomon_forensics.models.sfam_critic import FrameCritic
+from anomon_forensics.models.steering import SteeringScale
+from anomon_forensics.scoring.dssim import DssimScorer, frames_to_tensor
+from anomon_forensics.scoring.energy import score_curves
+from anomon_forensics.scoring.ssim import dssim, ssim
+
+from .data import FrameSet, load_frames
+from .progress import TrainingProgress
+
+HISTORY = 4
+
+
+@dataclass(frozen=True)
+class SfamTrainOptions:
+    preset: str = "fast"
+    epochs: int = 6
+    adversarial_epochs: int = 1
+    batch_size: int = 16
+    lr: float = 1e-3
+    seed: int = 0
+    device: str = "cpu"
+    held_back_fraction: float = 0.2
+    false_alarm_rate: float = 0.01
+    window: int = 10
+    grid_size: int = 15
+    #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
+    stride: int = 1
+    quiet: bool = False
+
+
+def sequence_ends(frames: FrameSet, stride: int = 1) -> npt.NDArray[np.int64]:
+    """Indices ``t`` whose window ``t - 3 s .. t + s`` (``s`` = stride) lies in one drive, with
+    no gap inside and a command at every frame."""
+    offsets = np.arange(-HISTORY + 1, 2) * stride  # t-3s .. t+s
+    candidates = np.arange(-offsets[0], len(frames) - offsets[-1])
+    window = candidates[:, None] + offsets[None, :]
+    same_log = (frames.log_index[window] == frames.log_index[candidates][:, None]).all(axis=1)
+    no_gap = ~frames.after_gap[window[:, 1:]].any(axis=1)
+    finite = np.isfinite(frames.steering[window]).all(axis=1)
+    return candidates[same_log & no_gap & finite].astype(np.int64)
+
+
+class SfamTrainer:
+    def __init__(self, frames: FrameSet, options: SfamTrainOptions) -> None:
+        self.frames = frames
+        self.options = options
+        self.config = SfamConfig.preset(options.preset)
+        self.device = torch.device(options.device)
+        torch.manual_seed(options.seed)
+        self.rng = torch.Generator().manual_seed(options.seed)
+        self.model = PredNet(self.config).to(self.device)
+        self.critic = FrameCritic(classes=options.grid_size).to(self.device)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=options.lr)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=2e-4, betas=(0.5, 0.999))
+        self.scale = SteeringScale.fit(frames.steering[~frames.held_back])
+        ends = sequence_ends(frames, options.stride)
+        self.train_ends = ends[~frames.held_back[ends + options.stride]]
+        self.val_ends = ends[frames.held_back[ends - (HISTORY - 1) * options.stride]]
+        if self.train_ends.size < 4 or self.val_ends.size < 2:
+            raise UsageError("too few 5-frame sequences without gaps to train SFAM on")
+        self.epoch = 0
+        self.history: list[dict[str, float]] = []
+
+    def batch(self, ends: npt.NDArray[np.int64]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``frames (B, 4, 3, H, W)``, ``actions (B, 5)`` normalised, next and last frame."""
+        s = self.options.stride
+        offsets = np.arange(-HISTORY + 1, 2) * s
+        window = ends[:, None] + offsets[None, :]
+        images = frames_to_tensor(self.frames.images[window], self.device)  # (B, 5, 3, H, W)
+        steering = torch.from_numpy(self.frames.steering[window]).float()
+        actions = self.scale.normalise(steering).to(self.device)
+        return images[:, :HISTORY], actions, images[:, HISTORY], images[:, HISTORY - 1]
+
+    def prediction_loss(
+        self, frames: Tensor, actions: Tensor, target: Tensor, last: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        prediction, errors = self.model(frames, actions)
+        loss = 0.1 * mean_error(errors) - ssim(prediction, target) + 0.5 * ssim(prediction, last)
+        return loss.mean(), prediction
+
+    def stage1_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
+        loss, _ = self.prediction_loss(*self.batch(ends))
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return {"loss": float(loss.detach())}
+
+    def classes(self, actions: Tensor) -> Tensor:
+        """Steering class (0..K-1) of each normalised command ``(B,)``."""
+        k = self.options.grid_size
+        return torch.clamp(torch.round((actions + 1) / 2 * (k - 1)), 0, k - 1).long()
+
+    def stage2_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
+        frames, actions, target, last = self.batch(ends)
+        labels = self.classes(actions[:, HISTORY])
+        fake_class = torch.full_like(labels, self.options.grid_size)
+        loss_pred, prediction = self.prediction_loss(frames, actions, target, last)
+        # The critic: real next frames into their steering class, predictions into "fake".
+        logits_real = self.critic(target)
+        logits_fake = self.critic(prediction.detach())
+        loss_critic = F.cross_entropy(logits_real, labels) + F.cross_entropy(
+            logits_fake, fake_class
+        )
+        self.opt_critic.zero_grad(set_to_none=True)
+        loss_critic.backward()
+        self.opt_critic.step()
+        # The predictor, with loss weights drawn in [0, 1].
+        weights = torch.rand(3, generator=self.rng).to(self.device)
+        logits = self.critic(prediction)
+        log_p = F.log_softmax(logits, dim=1)
+        real_vs_fake = -torch.log1p(-log_p[:, -1].exp().clamp(max=1 - 1e-6)).mean()
+        action = F.cross_entropy(logits[:, :-1], labels)
+        class_log_p = F.log_softmax(logits[:, :-1], dim=1)
+        uniform = torch.full_like(class_log_p, 1.0 / self.options.grid_size)
+        kl = (uniform * (uniform.log() - class_log_p)).sum(dim=1).mean()
+        loss = loss_pred + weights[0] * real_vs_fake + weights[1] * action + weights[2] * kl
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return {"loss": float(loss_pred.detach()), "critic": float(loss_critic.detach())}
+
+    def run_epoch(self, progress: TrainingProgress, adversarial: bool) -> dict[str, float]:
+        self.model.train()
+        self.critic.train()
+        order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train_ends)
+        size = self.options.batch_size
+        totals: dict[str, float] = {}
+        steps = 0
+        for start in range(0, order.size, size):
+            step = self.stage2_step if adversarial else self.stage1_step
+            losses = step(order[start : start + size])
+            for key, value in losses.items():
+                totals[key] = totals.get(key, 0.0) + value
+            steps += 1
+            progress.step(losses)
+        self.epoch += 1
+        summary = {k: v / max(steps, 1) for k, v in totals.items()}
+        summary.update(self.validate())
+        summary["stage"] = 2.0 if adversarial else 1.0
+        self.history.append(summary)
+        return summary
+
+    def batches_per_epoch(self) -> int:
+        return max(1, int(np.ceil(self.train_ends.size / self.options.batch_size)))
+
+    @torch.inference_mode()
+    def held_back_curves(self, limit: int | None = None) -> dict[str, np.ndarray]:
+        """DSSIM curves ``(V, M)`` of held-back sequences, and the copy-last-frame baseline."""
+        self.model.eval()
+        grid, grid_values = self.scale.grid(self.options.grid_size)
+        scorer = DssimScorer(self.model, grid)
+        ends = (
+            self.val_ends
+            if limit is None
+            else self.val_ends[:: max(1, self.val_ends.size // limit)]
+        )
+        curves, copy, recorded_dssim, recorded = [], [], [], []
+        for start in range(0, ends.size, 32):
+            chunk = ends[start : start + 32]
+            frames, actions, target, last = self.batch(chunk)
+            curves.append(scorer.curves(frames, actions[:, :HISTORY], target).cpu().numpy())
+            copy.append(dssim(last, target).cpu().numpy())
+            prediction, _ = self.model(frames, actions)
+            recorded_dssim.append(dssim(prediction, target).cpu().numpy())
+            recorded.append(self.frames.steering[chunk + self.options.stride])
+        self.model.train()
+        return {
+            "curves": np.concatenate(curves),
+            "grid": grid_values,
+            "copy_last": np.concatenate(copy),
+            "predicted": np.concatenate(recorded_dssim),
+            "recorded": np.concatenate(recorded),
+        }
+
+    def validate(self) -> dict[str, float]:
+        held = self.held_back_curves(limit=256)
+        scores = score_curves(held["curves"], held["grid"], held["recorded"])
+        spread = held["curves"].max(axis=1) - held["curves"].min(axis=1)
+        return {
+            "val_dssim": float(held["predicted"].mean()),
+            "val_copy_last_dssim": float(held["copy_last"].mean()),
+            "val_dssim_spread": float(spread.mean()),
+            "val_median_deviation": float(np.median(scores.deviation)) / self.scale.span,
+        }
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "critic": self.critic.state_dict(),
+            "opt": self.opt.state_dict(),
+            "opt_critic": self.opt_critic.state_dict(),
+            "epoch": self.epoch,
+            "history": self.history,
+            "rng": self.rng.get_state(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.critic.load_state_dict(state["critic"])
+        self.opt.load_state_dict(state["opt"])
+        self.opt_critic.load_state_dict(state["opt_critic"])
+        self.epoch = int(state["epoch"])
+        self.history = list(state["history"])
+        self.rng.set_state(state["rng"])
+
+
+def train_sfam(
+    paths: list[Path], out: Path, options: SfamTrainOptions, **drive_options: Any
+) -> dict[str, Any]:
+    """Both stages on nominal drives, calibration on their held-back part, the model file."""
+    if options.epochs < 1 or options.adversarial_epochs < 0:
+        raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
+    if options.stride < 1:
+        raise UsageError("--stride must be at least 1")
+    config = SfamConfig.preset(options.preset)
+    frames = load_frames(
+        paths, (config.width, config.height), options.held_back_fraction, **drive_options
+    )
+    trainer = SfamTrainer(frames, options)
+    resume = out.with_name(out.name + ".resume.pt")
+    fingerprint = {"logs": [log["sha256"] for log in frames.logs], "options": asdict(options)}
+    if resume.is_file():
+        state = torch.load(resume, map_location=trainer.device, weights_only=True)
+        if state.get("fingerprint") == fingerprint:
+            trainer.restore(state)
+    total = options.epochs + options.adversarial_epochs
+    with TrainingProgress("sfam", total, trainer.batches_per_epoch(), options.quiet) as bar:
+        while trainer.epoch < total:
+            summary = trainer.run_epoch(bar, adversarial=trainer.epoch >= options.epochs)
+            bar.epoch(trainer.epoch, summary)
+            torch.save({**trainer.state(), "fingerprint": fingerprint}, resume)
+    held = trainer.held_back_curves()
+    scores = score_curves(held["curves"], held["grid"], held["recorded"])
+    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
+    payload = {
+        "tool_version": __version__,
+        "config": config.as_dict(),
+        "state_dict": trainer.model.cpu().state_dict(),
+        "steering": {
+            "low": trainer.scale.low,
+            "high": trainer.scale.high,
+            "grid_size": options.grid_size,
+            "field": frames.logs[0]["steering_field"],
+        },
+        "image_size": [config.width, config.height],
+        "frame_interval_ns": frames.frame_interval_ns * options.stride,
+        "threshold": calibration.threshold,
+        "window": {"k": calibration.k, "n": calibration.n},
+        "calibration": calibration.as_dict(),
+        "quality": {
+            "held_back_dssim": float(held["predicted"].mean()),
+            "held_back_copy_last_dssim": float(held["copy_last"].mean()),
+            "held_back_dssim_spread": float(
+                (held["curves"].max(axis=1) - held["curves"].min(axis=1)).mean()
+            ),
+        },
+        "provenance": {
+            "logs": frames.logs,
+            "epochs": trainer.epoch,
+            "seed": options.seed,
+            "options": asdict(options),
+            "final_losses": trainer.history[-1] if trainer.history else {},
+            "history": trainer.history,
+            "training_sequences": int(trainer.train_ends.size),
+            "held_back_sequences": int(trainer.val_ends.size),
+        },
+    }
+    save_model(out, "sfam", payload)
+    resume.unlink(missing_ok=True)
+    return payload

@@ -1,0 +1,158 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from pytorch_msssim import ssim as reference_ssim
+
+from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.models.sfam import PredNet, SfamConfig, hard_sigmoid
+from anomon_forensics.models.sfam_critic import FrameCritic
+from anomon_forensics.scoring.dssim import (
+    DssimScorer,
+    SfamMonitor,
+    naive_dssim_curves,
+    naive_predictions,
+)
+from anomon_forensics.scoring.ssim import dssim, ssim
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.train.data import load_frames
+from anomon_forensics.train.sfam import SfamTrainer, SfamTrainOptions, sequence_ends, train_sfam
+
+
+def test_paper_prednet_layout() -> None:
+    config = SfamConfig()
+    model = PredNet(config)
+    assert config.channels == (3, 32, 48, 64)
+    assert [conv.out_channels for conv in model.lstm] == [12, 128, 192, 256]
+    # inputs: [E_l (2 A_l), up(R_{l+1}) or the command (1), R_l]
+    assert [conv.in_channels for conv in model.lstm] == [
+        6 + 32 + 3,
+        64 + 48 + 32,
+        96 + 64 + 48,
+        128 + 1 + 64,
+    ]
+    assert all(conv.kernel_size == (3, 3) for conv in model.lstm)
+    prediction, errors = model(torch.rand(1, 4, 3, 120, 160), torch.zeros(1, 5))
+    assert prediction.shape == (1, 3, 120, 160)
+    assert prediction.min() >= 0
+    assert prediction.max() <= 1
+    assert [e.shape[1:] for e in errors[0]] == [
+        (6, 120, 160),
+        (64, 60, 80),
+        (96, 30, 40),
+        (128, 15, 20),
+    ]
+
+
+def test_hard_sigmoid() -> None:
+    x = torch.tensor([-10.0, -2.5, 0.0, 2.5, 10.0])
+    assert hard_sigmoid(x).tolist() == [0.0, 0.0, 0.5, 1.0, 1.0]
+
+
+@pytest.mark.parametrize("shape", [(2, 3, 16, 24), (3, 3, 48, 64)])
+def test_ssim_matches_pytorch_msssim(shape: tuple[int, ...]) -> None:
+    generator = torch.Generator().manual_seed(0)
+    x = torch.rand(shape, generator=generator)
+    y = (x + 0.2 * torch.randn(shape, generator=generator)).clamp(0, 1)
+    want = reference_ssim(x, y, data_range=1.0, win_size=5, win_sigma=1.5, size_average=False)
+    torch.testing.assert_close(ssim(x, y), want, atol=1e-6, rtol=0)
+    torch.testing.assert_close(dssim(x, x), torch.zeros(shape[0]), atol=1e-6, rtol=0)
+    x.requires_grad_(True)
+    ssim(x, y).sum().backward()
+    assert x.grad is not None
+    assert torch.isfinite(x.grad).all()
+
+
+def randomised(model: torch.nn.Module, seed: int, scale: float) -> torch.nn.Module:
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.copy_(torch.randn(parameter.shape, generator=generator) * scale)
+    return model
+
+
+@pytest.mark.parametrize(("preset", "scale"), [("small", 0.4), ("fast", 0.15)])
+def test_fast_dssim_curves_equal_the_naive_path(preset: str, scale: float) -> None:
+    config = SfamConfig.preset(preset)
+    model = randomised(PredNet(config), seed=1, scale=scale).eval()
+    generator = torch.Generator().manual_seed(2)
+    frames = torch.rand(3, 4, 3, config.height, config.width, generator=generator)
+    actions = torch.rand(3, 4, generator=generator) * 2 - 1
+    target = torch.rand(3, 3, config.height, config.width, generator=generator)
+    grid = torch.linspace(-1, 1, 15)
+    scorer = DssimScorer(model, grid)
+    fast = scorer.predictions(frames, actions)
+    naive = naive_predictions(model, frames, actions, grid)
+    assert fast.shape == (3, 15, 3, config.height, config.width)
+    assert (naive[:, 0] - naive[:, -1]).abs().max() > 1e-3  # the command matters
+    torch.testing.assert_close(fast, naive, atol=1e-4, rtol=0)
+    torch.testing.assert_close(
+        scorer.curves(frames, actions, target),
+        naive_dssim_curves(model, frames, actions, grid, target),
+        atol=1e-4,
+        rtol=0,
+    )
+
+
+@pytest.fixture(scope="module")
+def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("sfam") / "nominal.mcap"
+    simulate(path, SimConfig(seconds=12, width=48, height=36, seed=31))
+    return path
+
+
+def test_sequences_stay_inside_one_drive_without_gaps(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive, nominal_drive], (24, 16))
+    ends = sequence_ends(frames)
+    assert ends.size == len(frames) - 2 * 4  # 3 before and 1 after each end, per drive
+    assert (frames.log_index[ends - 3] == frames.log_index[ends + 1]).all()
+    frames.after_gap[50] = True  # a gap between frames 49 and 50
+    ends = sequence_ends(frames)
+    assert not np.isin(np.arange(49, 53), ends).any()  # windows t-3..t+1 across it
+    assert np.isin([48, 53], ends).all()
+
+
+def test_a_short_stage_one_lowers_the_loss(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    trainer = SfamTrainer(frames, SfamTrainOptions(preset="small", batch_size=8, quiet=True))
+    probe = trainer.train_ends[:16]
+    with torch.no_grad():
+        before = float(trainer.prediction_loss(*trainer.batch(probe))[0])
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        trainer.stage1_step(rng.choice(trainer.train_ends, 8))
+    with torch.no_grad():
+        after = float(trainer.prediction_loss(*trainer.batch(probe))[0])
+    assert after < before - 0.05
+
+
+def test_stage_two_runs_and_the_critic_has_k_plus_one_outputs(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    trainer = SfamTrainer(frames, SfamTrainOptions(preset="small", batch_size=4, quiet=True))
+    losses = trainer.stage2_step(trainer.train_ends[:4])
+    assert np.isfinite(list(losses.values())).all()
+    assert trainer.critic(torch.rand(5, 3, 16, 24)).shape == (5, 16)
+    assert FrameCritic()(torch.rand(2, 3, 120, 160)).shape == (2, 16)
+
+
+def test_train_writes_a_loadable_model(nominal_drive: Path, tmp_path: Path) -> None:
+    out = tmp_path / "sfam.pt"
+    options = SfamTrainOptions(
+        preset="small", epochs=1, adversarial_epochs=1, batch_size=8, quiet=True
+    )
+    payload = train_sfam([nominal_drive], out, options)
+    record = load_model(out, "sfam")
+    assert record["threshold"] == payload["threshold"]
+    assert [h["stage"] for h in record["provenance"]["history"]] == [1.0, 2.0]
+    assert record["quality"]["held_back_copy_last_dssim"] > 0
+    monitor = SfamMonitor.load(out)
+    history = np.zeros((2, 4, 16, 24, 3), np.uint8)
+    curves, scores = monitor.score(
+        history, np.zeros((2, 4)), np.zeros((2, 16, 24, 3), np.uint8), np.zeros(2)
+    )
+    assert curves.shape == (2, 15)
+    assert scores.deviation.shape == (2,)  # type: ignore[attr-defined]
+    assert monitor.predict(history, np.zeros((2, 5))).shape == (2, 16, 24, 3)
