@@ -353,6 +353,82 @@ def train_sfam_command(
     )
 
 
+def _parse_window(window: str | None) -> tuple[int, int] | None:
+    from .errors import UsageError
+
+    if window is None:
+        return None
+    try:
+        k, n = (int(v) for v in window.split("/"))
+    except ValueError:
+        raise UsageError(f"--window must look like K/N (e.g. 3/10), not {window!r}") from None
+    if not 1 <= k <= n:
+        raise UsageError(f"--window {window}: need 1 <= K <= N")
+    return k, n
+
+
+@app.command("analyze")
+def analyze_command(
+    logs: Annotated[list[Path], typer.Argument(help="Drives to analyse (one report each).")],
+    out: Annotated[Path, typer.Option("--out", help="Report folder to write.")],
+    cfam_model: Annotated[
+        Path | None, typer.Option("--cfam", help="CFAM model file (controller monitor).")
+    ] = None,
+    sfam_model: Annotated[
+        Path | None, typer.Option("--sfam", help="SFAM model file (system monitor).")
+    ] = None,
+    fail_on: Annotated[
+        str | None, typer.Option("--fail-on", help="'incident': exit 1 when one is found.")
+    ] = None,
+    device: DeviceOption = "cpu",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    cfam_threshold: Annotated[
+        float | None, typer.Option("--cfam-threshold", help="Override the CFAM threshold.")
+    ] = None,
+    sfam_threshold: Annotated[
+        float | None, typer.Option("--sfam-threshold", help="Override the SFAM threshold.")
+    ] = None,
+    window: Annotated[
+        str | None, typer.Option("--window", help="Override the trigger window, K/N frames.")
+    ] = None,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Score every frame with the monitors, find incidents and write the report."""
+    from .errors import UsageError
+    from .pipeline import run_analysis
+
+    with _user_errors():
+        if fail_on not in (None, "incident"):
+            raise UsageError(f"--fail-on takes 'incident', not {fail_on!r}")
+        _check_device(device)
+        summaries = run_analysis(
+            logs,
+            out,
+            cfam_model,
+            sfam_model,
+            device=device,
+            window=_parse_window(window),
+            cfam_threshold=cfam_threshold,
+            sfam_threshold=sfam_threshold,
+            drive_options={
+                "camera_topic": camera_topic,
+                "steering_topic": steering_topic,
+                "steering_field": steering_field,
+                "time_source": time_source,
+            },
+            command=" ".join(["anomon-forensics", *sys.argv[1:]]),
+            echo=lambda line: typer.echo(line, err=as_json),
+        )
+    if as_json:
+        payload = summaries[0] if len(summaries) == 1 else summaries
+        typer.echo(json.dumps(payload, indent=2))
+    if fail_on == "incident" and any(s["verdict"] == "incident" for s in summaries):
+        raise typer.Exit(1)
+
+
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
     try:

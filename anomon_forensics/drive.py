@@ -18,12 +18,13 @@ Example::
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -84,13 +85,15 @@ class FramePlan:
 @dataclass
 class FrameBatch:
     """A batch of decoded frames: ``index``, ``stamp_ns``, ``steering``, ``steering_next``
-    are ``(B,)``; ``images`` is ``(B, H, W, 3)`` uint8 RGB. ``index`` points into the plan."""
+    are ``(B,)``; ``images`` is ``(B, H, W, 3)`` uint8 RGB; ``extra`` the same frames at other
+    sizes. ``index`` points into the plan."""
 
     index: npt.NDArray[np.int64]
     stamp_ns: npt.NDArray[np.int64]
     images: npt.NDArray[np.uint8]
     steering: npt.NDArray[np.float64]
     steering_next: npt.NDArray[np.float64]
+    extra: dict[tuple[int, int], npt.NDArray[np.uint8]] = field(default_factory=dict)
 
 
 def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> int:
@@ -217,18 +220,26 @@ class Drive:
         return list(dict.fromkeys([*self.plan.warnings, *self.reader.warnings]))
 
     def batches(
-        self, size: tuple[int, int] = (128, 128), batch_size: int = 64
+        self,
+        size: tuple[int, int] = (128, 128),
+        batch_size: int = 64,
+        also: Sequence[tuple[int, int]] = (),
+        only: Sequence[int] | None = None,
     ) -> Iterator[FrameBatch]:
         """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
 
-        A frame whose image cannot be decoded is skipped and counted in
-        ``plan.quality.undecodable_frames``.
+        ``also`` asks for the same frames at more sizes (``batch.extra[size]``): each image is
+        decoded once, at a size covering all of them, and resized. A frame whose image cannot
+        be decoded is skipped and counted in ``plan.quality.undecodable_frames``. ``only``
+        restricts decoding to those plan positions.
         """
         plan = self.plan
-        decoder = ImageDecoder(size)
+        wanted = None if only is None else {int(i) for i in only}
+        sizes = [size, *[s for s in also if s != size]]
+        cover = (max(s[0] for s in sizes), max(s[1] for s in sizes))
+        decoder = ImageDecoder(cover)
         camera, msgtype = plan.selection.camera_topic, plan.selection.camera_type
-        width, height = size
-        images = np.empty((batch_size, height, width, 3), dtype=np.uint8)
+        buffers = {s: np.empty((batch_size, s[1], s[0], 3), dtype=np.uint8) for s in sizes}
         picked: list[int] = []
         position = 0
         for message in self.reader.messages([camera]):
@@ -236,27 +247,43 @@ class Drive:
                 break
             if message.ordinal != plan.ordinal[position]:
                 continue
+            if wanted is not None and position not in wanted:
+                position += 1
+                continue
             try:
-                images[len(picked)] = decoder.decode(self.reader.decode(message), msgtype)
+                image = decoder.decode(self.reader.decode(message), msgtype)
+                for target, buffer in buffers.items():
+                    buffer[len(picked)] = (
+                        image
+                        if target == cover
+                        else cv2.resize(image, target, interpolation=cv2.INTER_AREA)
+                    )
                 picked.append(position)
             except (ImageError, KeyError, ValueError):
                 plan.quality.undecodable_frames += 1
             position += 1
             if len(picked) == batch_size:
-                yield self._batch(picked, images)
-                images = np.empty_like(images)
+                yield self._batch(picked, buffers, size)
+                buffers = {s: np.empty_like(b) for s, b in buffers.items()}
                 picked = []
         if picked:
-            yield self._batch(picked, images[: len(picked)])
+            count = len(picked)
+            yield self._batch(picked, {s: b[:count] for s, b in buffers.items()}, size)
 
-    def _batch(self, picked: list[int], images: npt.NDArray[np.uint8]) -> FrameBatch:
+    def _batch(
+        self,
+        picked: list[int],
+        buffers: dict[tuple[int, int], npt.NDArray[np.uint8]],
+        size: tuple[int, int],
+    ) -> FrameBatch:
         index = np.asarray(picked, dtype=np.int64)
         return FrameBatch(
             index=index,
             stamp_ns=self.plan.stamp_ns[index],
-            images=images,
+            images=buffers[size],
             steering=self.plan.steering[index],
             steering_next=self.plan.steering_next[index],
+            extra={s: b for s, b in buffers.items() if s != size},
         )
 
     def close(self) -> None:

@@ -46,3 +46,82 @@ def curve_strip(
         bottom.tick_params(labelsize=7)
         bottom.grid(alpha=0.3)
     return figure
+
+
+def timeline(
+    t_s: npt.NDArray[np.float64],
+    steering: npt.NDArray[np.float64],
+    monitors: Sequence[tuple[str, npt.NDArray[np.float64], float, npt.NDArray[np.bool_]]],
+    incidents: Sequence[tuple[float, float]] = (),
+) -> Figure:
+    """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
+    red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
+    threshold, trigger) per monitor."""
+    rows = 1 + len(monitors)
+    figure = Figure(figsize=(11, 1.9 + 1.8 * rows), layout="constrained")
+    axes = figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    axes[0].plot(t_s, steering, color="black", lw=1)
+    axes[0].set_ylabel("steering")
+    axes[0].set_title("recorded steering command", fontsize=9, loc="left")
+    for start, end in incidents:
+        for axis in axes:
+            axis.axvspan(start, end, color="orange", alpha=0.15, lw=0)
+    for axis, (name, deviation, threshold, fired) in zip(axes[1:], monitors, strict=True):
+        axis.plot(t_s, deviation, color="tab:blue", lw=0.9, label="deviation")
+        axis.axhline(threshold, color="tab:red", ls="--", lw=1, label="threshold")
+        over = np.nan_to_num(deviation, nan=0.0) > threshold
+        axis.plot(t_s[over], deviation[over], ".", color="red", ms=3, label="anomalous")
+        top = np.nanmax(deviation) if np.isfinite(deviation).any() else 1.0
+        axis.fill_between(
+            t_s,
+            0,
+            top * 1.05,
+            where=fired,
+            color="red",
+            alpha=0.12,
+            lw=0,
+            label="trigger",
+            step="mid",
+        )
+        axis.set_ylabel(f"{name} deviation")
+        axis.set_title(f"{name}: |recorded - best candidate|", fontsize=9, loc="left")
+        axis.legend(fontsize=7, loc="upper right", ncols=4)
+    axes[-1].set_xlabel("time from first frame (s)")
+    for axis in axes:
+        axis.grid(alpha=0.3)
+    return figure
+
+
+def frame_strip(
+    images: Sequence[npt.NDArray[np.uint8]], titles: Sequence[str], rows: int = 1
+) -> Figure:
+    """Frames side by side with a caption each (``rows`` rows)."""
+    count = len(images)
+    columns = int(np.ceil(count / rows))
+    figure = Figure(figsize=(2.1 * columns, 1.9 * rows), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False)).ravel()
+    for axis in axes:
+        axis.set_axis_off()
+    for axis, image, title in zip(axes, images, titles, strict=False):
+        axis.imshow(image)
+        axis.set_title(title, fontsize=7)
+    return figure
+
+
+def prediction_pairs(
+    real: Sequence[npt.NDArray[np.uint8]],
+    predicted: Sequence[npt.NDArray[np.uint8]],
+    titles: Sequence[str],
+) -> Figure:
+    """Real next frames (top) over the frames SFAM predicted under the recorded command
+    (bottom), paper Fig. 7."""
+    count = len(real)
+    figure = Figure(figsize=(2.1 * count, 3.6), layout="constrained")
+    axes = figure.subplots(2, count, squeeze=False)
+    for column in range(count):
+        for row, (images, label) in enumerate(((real, "real"), (predicted, "predicted"))):
+            axis = axes[row][column]
+            axis.imshow(images[column])
+            axis.set_axis_off()
+            axis.set_title(f"{label} {titles[column]}", fontsize=7)
+    return figure

@@ -75,9 +75,13 @@ class SimConfig:
     fault_duration_s: float = 2.0
     raw: bool = False
     jpeg_quality: int = 90
+    #: Camera topic name (default /camera/image/compressed, or /camera/image_raw with raw).
+    camera_topic: str | None = None
     #: Amplitude (command units) of the slowly varying disturbance on the wheels (crosswind,
     #: road camber) that nominal driving corrects; it is environmental, not a fault.
     disturbance: float = 0.08
+    #: Peak strength of the occasional gusts, command units (0 turns them off).
+    gust: float = 0.6
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -183,7 +187,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
     tmp = staging / out.name  # the final name, so a ROS 2 bag's storage files match it
     writer_format = {"mcap": "mcap", "ros1": "ros1", "ros2": "ros2"}[fmt]
     truth = FrameTruth()
-    camera_topic = RAW_CAMERA_TOPIC if config.raw else CAMERA_TOPIC
+    camera_topic = config.camera_topic or (RAW_CAMERA_TOPIC if config.raw else CAMERA_TOPIC)
     try:
         with LogWriter(tmp, writer_format) as writer:  # type: ignore[arg-type]
             writer.add_topic(
@@ -275,11 +279,23 @@ def _run(
     periods = rng.uniform(3.0, 17.0, 4)
     phases = rng.uniform(0, 2 * math.pi, 4)
 
+    # Occasional gusts (every 12-30 s, 1.2 s long) push the vehicle well off its lane centre,
+    # so that nominal driving also shows the controller recovering.
+    gusts: list[tuple[float, float]] = []
+    gust_at = float(rng.uniform(4.0, 12.0))
+    while gust_at < config.seconds:
+        gusts.append((gust_at, float(rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 1.0))))
+        gust_at += float(rng.uniform(12.0, 30.0))
+
     def disturbance(at: float) -> float:
         waves = sum(
             math.sin(2 * math.pi * at / p + f) for p, f in zip(periods, phases, strict=True)
         )
-        return config.disturbance * waves / 2.0
+        value = config.disturbance * waves / 2.0
+        for start, strength in gusts:
+            if start <= at < start + 1.2:
+                value += config.gust * strength * math.sin(math.pi * (at - start) / 1.2) ** 2
+        return value
 
     now = 0.0
     published = 0.0

@@ -226,7 +226,6 @@ def train_cfam(
         "tool_version": __version__,
         "config": config.as_dict(),
         "state_dict": trainer.discriminator.cpu().state_dict(),
-        "generator_state_dict": trainer.generator.cpu().state_dict(),
         "steering": {
             "low": trainer.scale.low,
             "high": trainer.scale.high,

@@ -1,0 +1,317 @@
+"""The main job: score every frame of a drive with the monitors and find the incidents.
+
+One streaming pass decodes the planned frames in batches at the sizes the monitors need.
+CFAM scores each frame; SFAM scores the transition into each frame ``t + 1`` from the
+window ``x_{t-3..t}`` (a small carry-over buffer spans batch boundaries), so its scores sit
+on the frame it validates. Only per-frame scalars and the curves (frames x N floats) are kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .detect import trigger
+from .drive import Drive, FramePlan, open_drive
+from .errors import UsageError
+from .scoring.dssim import SfamMonitor
+from .scoring.energy import CfamMonitor
+
+HISTORY = 4
+
+
+@dataclass
+class MonitorResult:
+    """One monitor over one drive. Arrays are ``(F,)`` except ``curves (F, N)`` and
+    ``grid (N,)``; unscored frames hold NaN (and False)."""
+
+    name: str
+    grid: npt.NDArray[np.float64]
+    curves: npt.NDArray[np.float32]
+    best: npt.NDArray[np.float64]
+    deviation: npt.NDArray[np.float64]
+    threshold: float
+    k: int
+    n: int
+    model: dict[str, Any]
+
+    @property
+    def scored(self) -> npt.NDArray[np.bool_]:
+        return np.isfinite(self.deviation)
+
+    @property
+    def anomalous(self) -> npt.NDArray[np.bool_]:
+        return np.nan_to_num(self.deviation, nan=0.0) > self.threshold
+
+    @property
+    def trigger(self) -> npt.NDArray[np.bool_]:
+        return trigger(self.anomalous, self.k, self.n)
+
+
+@dataclass
+class Incident:
+    id: int
+    monitors: list[str]
+    start_index: int
+    end_index: int
+    start_ns: int
+    end_ns: int
+    start_s: float
+    end_s: float
+    peak_deviation: float
+    peak_by_monitor: dict[str, float]
+
+    @property
+    def frames(self) -> int:
+        return self.end_index - self.start_index + 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "monitors": self.monitors,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "start_s": round(self.start_s, 6),
+            "end_s": round(self.end_s, 6),
+            "duration_s": round(self.end_s - self.start_s, 6),
+            "peak_deviation": round(self.peak_deviation, 6),
+            "peak_deviation_by_monitor": {k: round(v, 6) for k, v in self.peak_by_monitor.items()},
+            "frames": self.frames,
+        }
+
+
+@dataclass
+class Analysis:
+    path: Path
+    plan: FramePlan
+    monitors: dict[str, MonitorResult]
+    incidents: list[Incident]
+    warnings: list[str] = field(default_factory=list)
+    #: The frame interval the log was resampled to for the models (None: not resampled).
+    resampled_to_ns: int | None = None
+
+    @property
+    def t_s(self) -> npt.NDArray[np.float64]:
+        stamps = self.plan.stamp_ns
+        return (stamps - stamps[0]) / 1e9 if stamps.size else np.zeros(0)
+
+
+@dataclass(frozen=True)
+class AnalyzeOptions:
+    camera_topic: str | None = None
+    steering_topic: str | None = None
+    steering_field: str | None = None
+    time_source: str = "header"
+    batch_size: int = 64
+    cfam_threshold: float | None = None
+    sfam_threshold: float | None = None
+    window: tuple[int, int] | None = None
+
+    def drive_options(self) -> dict[str, Any]:
+        return {
+            "camera_topic": self.camera_topic,
+            "steering_topic": self.steering_topic,
+            "steering_field": self.steering_field,
+            "time_source": self.time_source,
+        }
+
+
+def _frame_interval(cfam: CfamMonitor | None, sfam: SfamMonitor | None) -> int:
+    if sfam is not None:
+        return sfam.frame_interval_ns
+    assert cfam is not None
+    return int(cfam.record["frame_interval_ns"])  # type: ignore[call-overload]
+
+
+def _check_rate(path: Path, plan: FramePlan, interval_ns: int) -> None:
+    median = plan.quality.median_frame_interval_ns
+    if median and median > 1.5 * interval_ns:
+        raise UsageError(
+            f"{path}: camera frames are {median / 1e6:.0f} ms apart, but the model was trained "
+            f"at {interval_ns / 1e6:.0f} ms; a slower log cannot be analysed with it"
+        )
+
+
+def _check_range(path: Path, plan: FramePlan, name: str, low: float, high: float) -> None:
+    steering = plan.steering[np.isfinite(plan.steering)]
+    if steering.size == 0:
+        raise UsageError(f"{path}: no frame has a steering command to check")
+    span = high - low
+    outside = (steering < low - 0.5 * span) | (steering > high + 0.5 * span)
+    if outside.mean() > 0.2:
+        raise UsageError(
+            f"{path}: the steering values ({steering.min():.3g} .. {steering.max():.3g}) do not "
+            f"fit the {name} model's training range ({low:.3g} .. {high:.3g}); wrong "
+            "--steering-field, other units, or a model of another vehicle"
+        )
+
+
+def analyze_drive(
+    path: Path,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    options: AnalyzeOptions,
+    on_batch: Callable[[int, int], None] | None = None,
+) -> Analysis:
+    """Score one drive and find its incidents. ``on_batch(done, total)`` reports progress."""
+    if cfam is None and sfam is None:
+        raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
+    interval = _frame_interval(cfam, sfam)
+    with open_drive(path, **options.drive_options()) as probe:
+        median = probe.plan.quality.median_frame_interval_ns
+        _check_rate(path, probe.plan, interval)
+    resample = interval if median and median < 0.75 * interval else None
+    with open_drive(path, frame_interval_ns=resample, **options.drive_options()) as drive:
+        plan = drive.plan
+        for monitor, name in ((cfam, "CFAM"), (sfam, "SFAM")):
+            if monitor is not None:
+                _check_range(path, plan, name, monitor.scale.low, monitor.scale.high)
+        monitors = _score(drive, cfam, sfam, options, on_batch)
+        warnings = drive.warnings
+    if options.window is not None:
+        for result in monitors.values():
+            result.k, result.n = options.window
+    if options.cfam_threshold is not None and "cfam" in monitors:
+        monitors["cfam"].threshold = options.cfam_threshold
+    if options.sfam_threshold is not None and "sfam" in monitors:
+        monitors["sfam"].threshold = options.sfam_threshold
+    analysis = Analysis(path, plan, monitors, [], warnings, resample)
+    analysis.incidents = find_incidents(analysis)
+    return analysis
+
+
+def _empty(name: str, frames: int, grid: npt.NDArray[np.float64], monitor: Any) -> MonitorResult:
+    return MonitorResult(
+        name=name,
+        grid=grid,
+        curves=np.full((frames, grid.size), np.nan, dtype=np.float32),
+        best=np.full(frames, np.nan),
+        deviation=np.full(frames, np.nan),
+        threshold=monitor.threshold,
+        k=monitor.k,
+        n=monitor.n,
+        model=monitor.record,
+    )
+
+
+def _score(
+    drive: Drive,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    options: AnalyzeOptions,
+    on_batch: Callable[[int, int], None] | None,
+) -> dict[str, MonitorResult]:
+    plan = drive.plan
+    frames = len(plan)
+    results: dict[str, MonitorResult] = {}
+    if cfam is not None:
+        results["cfam"] = _empty("cfam", frames, cfam.grid, cfam)
+    if sfam is not None:
+        results["sfam"] = _empty("sfam", frames, sfam.grid, sfam)
+    sizes = [m.image_size for m in (cfam, sfam) if m is not None]
+    carry_index = np.zeros(0, dtype=np.int64)
+    carry_images = np.zeros((0, 1, 1, 3), dtype=np.uint8)
+    done = 0
+    for batch in drive.batches(size=sizes[0], batch_size=options.batch_size, also=sizes[1:]):
+        if cfam is not None:
+            energy, scores = cfam.score(batch.images, batch.steering)
+            result = results["cfam"]
+            result.curves[batch.index] = energy
+            result.best[batch.index] = scores.best
+            result.deviation[batch.index] = np.where(
+                np.isfinite(batch.steering), scores.deviation, np.nan
+            )
+        if sfam is not None:
+            images = batch.extra.get(sfam.image_size, batch.images)
+            if carry_images.shape[1:] != images.shape[1:]:
+                carry_images = np.zeros((0, *images.shape[1:]), dtype=np.uint8)
+            index = np.concatenate([carry_index, batch.index])
+            stack = np.concatenate([carry_images, images])
+            _score_sfam(sfam, plan, index, stack, results["sfam"])
+            carry_index, carry_images = index[-HISTORY:], stack[-HISTORY:]
+        done += batch.index.size
+        if on_batch is not None:
+            on_batch(done, frames)
+    return results
+
+
+def _score_sfam(
+    sfam: SfamMonitor,
+    plan: FramePlan,
+    index: npt.NDArray[np.int64],
+    images: npt.NDArray[np.uint8],
+    result: MonitorResult,
+) -> None:
+    """Score every transition ``t -> t+1`` whose five frames are all in ``images``."""
+    if index.size < HISTORY + 1:
+        return
+    last = index.size - 1
+    ends = np.arange(HISTORY - 1, last)  # positions of t; t + 1 must exist
+    window = ends[:, None] + np.arange(-HISTORY + 1, 2)[None, :]  # (W, 5) positions
+    frame_ids = index[window]
+    consecutive = (np.diff(frame_ids, axis=1) == 1).all(axis=1)
+    no_gap = ~plan.after_gap[frame_ids[:, 1:]].any(axis=1)
+    steering = plan.steering[frame_ids]
+    finite = np.isfinite(steering).all(axis=1)
+    target_ids = frame_ids[:, -1]
+    fresh = np.isnan(result.deviation[target_ids])  # not scored in an earlier batch
+    valid = consecutive & no_gap & finite & fresh
+    if not valid.any():
+        return
+    window, steering, target_ids = window[valid], steering[valid], target_ids[valid]
+    curves, scores = sfam.score(
+        images[window[:, :HISTORY]], steering[:, :HISTORY], images[window[:, -1]], steering[:, -1]
+    )
+    result.curves[target_ids] = curves
+    result.best[target_ids] = scores.best  # type: ignore[attr-defined]
+    result.deviation[target_ids] = scores.deviation  # type: ignore[attr-defined]
+
+
+def find_incidents(analysis: Analysis) -> list[Incident]:
+    """Maximal runs of triggered frames, per monitor, merged across monitors where they
+    overlap. A run starts at the first anomalous frame of the window that triggered it."""
+    plan = analysis.plan
+    intervals: list[tuple[int, int, str]] = []
+    for name, result in analysis.monitors.items():
+        fired = result.trigger
+        anomalous = result.anomalous
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], fired.astype(np.int8), [0]])))
+        for start, stop in zip(edges[::2], edges[1::2], strict=True):
+            first = max(0, start - result.n + 1)
+            onset = first + int(np.argmax(anomalous[first : start + 1]))
+            intervals.append((onset, int(stop) - 1, name))
+    intervals.sort()
+    merged: list[list[Any]] = []
+    for start, end, name in intervals:
+        if merged and start <= merged[-1][1] + 1:
+            merged[-1][1] = max(merged[-1][1], end)
+            merged[-1][2].add(name)
+        else:
+            merged.append([start, end, {name}])
+    t0 = int(plan.stamp_ns[0]) if len(plan) else 0
+    incidents = []
+    for number, (start, end, names) in enumerate(merged, start=1):
+        peaks = {
+            name: float(np.nanmax(analysis.monitors[name].deviation[start : end + 1]))
+            for name in sorted(names)
+        }
+        incidents.append(
+            Incident(
+                id=number,
+                monitors=sorted(names),
+                start_index=int(start),
+                end_index=int(end),
+                start_ns=int(plan.stamp_ns[start]),
+                end_ns=int(plan.stamp_ns[end]),
+                start_s=(int(plan.stamp_ns[start]) - t0) / 1e9,
+                end_s=(int(plan.stamp_ns[end]) - t0) / 1e9,
+                peak_deviation=max(peaks.values()),
+                peak_by_monitor=peaks,
+            )
+        )
+    return incidents

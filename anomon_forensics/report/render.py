@@ -1,0 +1,330 @@
+"""Write the report folder of one analysis: summary.json, frames.csv, curves.npz, figures/,
+index.html (DESIGN.md sections 4 and 9).
+
+Everything is written into a staging folder beside the target and renamed into place when
+complete, so an interrupted run never leaves a half report that looks whole.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jinja2
+import numpy as np
+
+from anomon_forensics import __version__
+from anomon_forensics.analysis import HISTORY, Analysis, Incident
+from anomon_forensics.drive import open_drive
+from anomon_forensics.errors import UsageError
+from anomon_forensics.models.checkpoint import file_sha256
+from anomon_forensics.scoring.dssim import SfamMonitor
+from anomon_forensics.train.data import path_sha256
+
+from . import plots
+
+SCHEMA_VERSION = 1
+STRIP_FRAMES = 6
+DISPLAY_SIZE = (160, 120)
+TEMPLATE_DIRS = (
+    Path(__file__).resolve().parents[2] / "reports" / "templates",  # a checkout
+    Path(__file__).resolve().parents[1] / "templates",  # an installed wheel
+)
+
+
+def _template() -> jinja2.Template:
+    folders = [str(d) for d in TEMPLATE_DIRS if d.is_dir()]
+    environment = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(folders),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+    )
+    return environment.get_template("report.html.j2")
+
+
+def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> dict[str, Any]:
+    """The ``summary.json`` content; the same input and options give the same summary."""
+    plan = analysis.plan
+    path = analysis.path
+    selection = plan.selection
+    start, end = (int(plan.stamp_ns[0]), int(plan.stamp_ns[-1])) if len(plan) else (0, 0)
+    size = (
+        sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+        if path.is_dir()
+        else path.stat().st_size
+    )
+    model_info = {}
+    monitor_info = {}
+    for name, result in analysis.monitors.items():
+        record = result.model
+        provenance = record["provenance"]
+        model_info[name] = {
+            "path": str(models[name]),
+            "sha256": file_sha256(models[name]),
+            "kind": name,
+            "steering": record["steering"],
+            "grid_size": int(result.grid.size),
+            "image_size": record["image_size"],
+            "frame_interval_ns": record["frame_interval_ns"],
+            "threshold": float(record["threshold"]),
+            "window": record["window"],
+            "provenance": {
+                "logs": [
+                    {"path": log["path"], "sha256": log["sha256"]} for log in provenance["logs"]
+                ],
+                "epochs": provenance["epochs"],
+                "seed": provenance["seed"],
+                "final_losses": provenance["final_losses"],
+            },
+        }
+        monitor_info[name] = {
+            "frames_scored": int(result.scored.sum()),
+            "anomalous_frames": int(result.anomalous.sum()),
+            "triggered_frames": int(result.trigger.sum()),
+            "threshold": float(result.threshold),
+            "k": int(result.k),
+            "n": int(result.n),
+        }
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "tool_version": __version__,
+        "input": {
+            "path": str(path),
+            "name": path.name,
+            "format": _format_of(path),
+            "size_bytes": size,
+            "sha256": path_sha256(path),
+            "topics": {
+                "camera": selection.camera_topic,
+                "camera_type": selection.camera_type,
+                "steering": selection.steering_topic,
+                "steering_type": selection.steering_type,
+                "steering_field": selection.steering_field,
+                "time_source": selection.time_source,
+            },
+            "start_ns": start,
+            "end_ns": end,
+            "duration_s": (end - start) / 1e9,
+            "frames": len(plan),
+        },
+        "models": model_info,
+        "monitors": monitor_info,
+        "incidents": [incident.as_dict() for incident in analysis.incidents],
+        "data_quality": plan.quality.as_dict(),
+        "warnings": analysis.warnings,
+        "verdict": "incident" if analysis.incidents else "pass",
+        "command": command,
+    }
+
+
+def _format_of(path: Path) -> str:
+    from anomon_forensics.ingest import sniff_format
+
+    return {"mcap": "MCAP", "ros1": "ROS 1 bag", "ros2": "ROS 2 bag", "ros2-file": "ROS 2 bag"}[
+        sniff_format(path)
+    ]
+
+
+def write_frames_csv(analysis: Analysis, target: Path) -> None:
+    import pandas as pd
+
+    plan = analysis.plan
+    columns: dict[str, Any] = {
+        "frame": np.arange(len(plan)),
+        "stamp_ns": plan.stamp_ns,
+        "t_s": np.round(analysis.t_s, 6),
+        "steering": plan.steering,
+    }
+    fired = np.zeros(len(plan), dtype=bool)
+    for name in ("cfam", "sfam"):
+        result = analysis.monitors.get(name)
+        if result is None:
+            columns[f"{name}_best"] = np.nan
+            columns[f"{name}_deviation"] = np.nan
+            columns[f"{name}_anomaly"] = 0
+            continue
+        columns[f"{name}_best"] = np.round(result.best, 6)
+        columns[f"{name}_deviation"] = np.round(result.deviation, 6)
+        columns[f"{name}_anomaly"] = result.anomalous.astype(int)
+        fired |= result.trigger
+    columns["trigger"] = fired.astype(int)
+    pd.DataFrame(columns).to_csv(target, index=False, float_format="%.6g")
+
+
+def write_curves(analysis: Analysis, target: Path) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    for name, key in (("cfam", "energy"), ("sfam", "dssim")):
+        result = analysis.monitors.get(name)
+        if result is None:
+            arrays[f"{name}_grid"] = np.zeros(0)
+            arrays[f"{name}_{key}"] = np.zeros((len(analysis.plan), 0), dtype=np.float32)
+        else:
+            arrays[f"{name}_grid"] = result.grid
+            arrays[f"{name}_{key}"] = result.curves
+    np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
+
+
+def _strip_positions(incident: Incident, scored: np.ndarray | None = None) -> list[int]:
+    """Up to :data:`STRIP_FRAMES` frames spread across an incident."""
+    span = np.arange(incident.start_index, incident.end_index + 1)
+    if scored is not None:
+        span = span[scored[span]] if scored[span].any() else span
+    picks = np.unique(np.linspace(0, span.size - 1, min(STRIP_FRAMES, span.size)).round())
+    return [int(span[int(i)]) for i in picks]
+
+
+def _incident_figures(
+    analysis: Analysis, figures: Path, sfam: SfamMonitor | None, options: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """Strip, curves and predicted-vs-real figures of every incident (needs a third pass that
+    decodes only the frames shown)."""
+    if not analysis.incidents:
+        return []
+    monitors = analysis.monitors
+    chosen = {i.id: _strip_positions(i) for i in analysis.incidents}
+    needed = {p for positions in chosen.values() for p in positions}
+    if sfam is not None:
+        needed |= {p - k for positions in chosen.values() for p in positions for k in range(5)}
+    needed = {p for p in needed if 0 <= p < len(analysis.plan)}
+    sizes = [DISPLAY_SIZE] + ([sfam.image_size] if sfam is not None else [])
+    display: dict[int, np.ndarray] = {}
+    small: dict[int, np.ndarray] = {}
+    with open_drive(
+        analysis.path, frame_interval_ns=options.get("frame_interval_ns"), **options["drive"]
+    ) as drive:
+        for batch in drive.batches(DISPLAY_SIZE, 64, also=sizes[1:], only=sorted(needed)):
+            for row, position in enumerate(batch.index.tolist()):
+                display[position] = batch.images[row]
+                if sfam is not None:
+                    small[position] = batch.extra.get(sfam.image_size, batch.images)[row]
+    t_s = analysis.t_s
+    steering = analysis.plan.steering
+    out = []
+    for incident in analysis.incidents:
+        positions = [p for p in chosen[incident.id] if p in display]
+        titles = [f"t={t_s[p]:.2f} s" for p in positions]
+        items = []
+        name = f"incident_{incident.id}_frames.png"
+        plots.frame_strip([display[p] for p in positions], titles).savefig(figures / name, dpi=100)
+        items.append({"title": "Frames across the incident", "file": name})
+        for key, ylabel, label in (
+            ("cfam", "energy", "CFAM energy curves (Figs. 5-6)"),
+            ("sfam", "DSSIM", "SFAM DSSIM curves (Figs. 8-9)"),
+        ):
+            result = monitors.get(key)
+            if result is None:
+                continue
+            shown = [p for p in positions if np.isfinite(result.curves[p]).all()]
+            if not shown:
+                continue
+            figure = plots.curve_strip(
+                [display[p] for p in shown],
+                result.curves[shown],
+                result.grid,
+                [float(steering[p]) for p in shown],
+                [f"t={t_s[p]:.2f} s" for p in shown],
+                ylabel=ylabel,
+            )
+            name = f"incident_{incident.id}_{key}.png"
+            figure.savefig(figures / name, dpi=100)
+            items.append({"title": label, "file": name})
+        if sfam is not None and "sfam" in monitors:
+            pairs = [
+                p
+                for p in positions
+                if all(p - k in small for k in range(HISTORY + 1))
+                and np.isfinite(steering[p - HISTORY : p + 1]).all()
+            ]
+            if pairs:
+                history = np.stack(
+                    [np.stack([small[p - HISTORY + k] for k in range(HISTORY)]) for p in pairs]
+                )
+                actions = np.stack([steering[p - HISTORY : p + 1] for p in pairs])
+                predicted = sfam.predict(history, actions)
+                figure = plots.prediction_pairs(
+                    [small[p] for p in pairs], list(predicted), [f"t={t_s[p]:.2f} s" for p in pairs]
+                )
+                name = f"incident_{incident.id}_prediction.png"
+                figure.savefig(figures / name, dpi=100)
+                items.append(
+                    {
+                        "title": "Real vs predicted next frame under the recorded command (Fig. 7)",
+                        "file": name,
+                    }
+                )
+        out.append({**incident.as_dict(), "figures": items})
+    return out
+
+
+def write_report(
+    analysis: Analysis,
+    out: Path,
+    models: dict[str, Path],
+    command: str,
+    sfam: SfamMonitor | None = None,
+    drive_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write the whole report folder at ``out`` atomically; return the summary."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
+        raise UsageError(f"{out} is a folder that is not a report; choose an empty or new folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    figures = staging / "figures"
+    figures.mkdir(parents=True)
+    try:
+        summary = build_summary(analysis, models, command)
+        (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_frames_csv(analysis, staging / "frames.csv")
+        write_curves(analysis, staging / "curves.npz")
+        _timeline(analysis, figures)
+        options = {"drive": drive_options or {}, "frame_interval_ns": analysis.resampled_to_ns}
+        incident_figures = _incident_figures(analysis, figures, sfam, options)
+        quality_rows = _quality_rows(summary["data_quality"])
+        html = _template().render(
+            summary=summary, incident_figures=incident_figures, quality_rows=quality_rows
+        )
+        (staging / "index.html").write_text(html)
+        _replace(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return summary
+
+
+def _timeline(analysis: Analysis, figures: Path) -> None:
+    rows = [
+        (name.upper(), result.deviation, result.threshold, result.trigger)
+        for name, result in analysis.monitors.items()
+    ]
+    spans = [(i.start_s, i.end_s) for i in analysis.incidents]
+    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans)
+    figure.savefig(figures / "timeline.png", dpi=100)
+
+
+def _quality_rows(quality: dict[str, Any]) -> Sequence[tuple[str, Any]]:
+    rows = [(key.replace("_", " "), value) for key, value in quality.items() if key != "gaps"]
+    gaps = quality["gaps"]
+    text = ", ".join(f"{g['seconds']:.2f} s" for g in gaps[:10]) + (
+        " ..." if len(gaps) > 10 else ""
+    )
+    rows.append(("gaps", f"{len(gaps)}" + (f" ({text})" if gaps else "")))
+    return rows
+
+
+def _replace(staging: Path, out: Path) -> None:
+    """Move the finished report into place, replacing an earlier report at the same path."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+        staging.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        staging.rename(out)
