@@ -94,6 +94,8 @@ class Analysis:
     warnings: list[str] = field(default_factory=list)
     #: The frame interval the log was resampled to for the models (None: not resampled).
     resampled_to_ns: int | None = None
+    #: Frames of the read log one SFAM step spans.
+    sfam_stride: int = 1
 
     @property
     def t_s(self) -> npt.NDArray[np.float64]:
@@ -122,10 +124,13 @@ class AnalyzeOptions:
 
 
 def _frame_interval(cfam: CfamMonitor | None, sfam: SfamMonitor | None) -> int:
+    """The finest frame interval the monitors were trained at: the log is read at it."""
+    intervals = []
+    if cfam is not None:
+        intervals.append(int(cfam.record["frame_interval_ns"]))  # type: ignore[call-overload]
     if sfam is not None:
-        return sfam.frame_interval_ns
-    assert cfam is not None
-    return int(cfam.record["frame_interval_ns"])  # type: ignore[call-overload]
+        intervals.append(sfam.frame_interval_ns)
+    return min(intervals)
 
 
 def _check_rate(path: Path, plan: FramePlan, interval_ns: int) -> None:
@@ -180,9 +185,15 @@ def analyze_drive(
         monitors["cfam"].threshold = options.cfam_threshold
     if options.sfam_threshold is not None and "sfam" in monitors:
         monitors["sfam"].threshold = options.sfam_threshold
-    analysis = Analysis(path, plan, monitors, [], warnings, resample)
+    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
+    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride)
     analysis.incidents = find_incidents(analysis)
     return analysis
+
+
+def sfam_stride(cfam: CfamMonitor | None, sfam: SfamMonitor) -> int:
+    """How many frames of the read log one SFAM step spans."""
+    return max(1, round(sfam.frame_interval_ns / _frame_interval(cfam, sfam)))
 
 
 def _empty(name: str, frames: int, grid: npt.NDArray[np.float64], monitor: Any) -> MonitorResult:
@@ -214,6 +225,9 @@ def _score(
     if sfam is not None:
         results["sfam"] = _empty("sfam", frames, sfam.grid, sfam)
     sizes = [m.image_size for m in (cfam, sfam) if m is not None]
+    # SFAM may be trained at a multiple of the frame interval: its windows then step by it.
+    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
+    carry = (HISTORY + 1) * stride
     carry_index = np.zeros(0, dtype=np.int64)
     carry_images = np.zeros((0, 1, 1, 3), dtype=np.uint8)
     done = 0
@@ -232,8 +246,8 @@ def _score(
                 carry_images = np.zeros((0, *images.shape[1:]), dtype=np.uint8)
             index = np.concatenate([carry_index, batch.index])
             stack = np.concatenate([carry_images, images])
-            _score_sfam(sfam, plan, index, stack, results["sfam"])
-            carry_index, carry_images = index[-HISTORY:], stack[-HISTORY:]
+            _score_sfam(sfam, plan, index, stack, results["sfam"], stride)
+            carry_index, carry_images = index[-carry:], stack[-carry:]
         done += batch.index.size
         if on_batch is not None:
             on_batch(done, frames)
@@ -246,16 +260,19 @@ def _score_sfam(
     index: npt.NDArray[np.int64],
     images: npt.NDArray[np.uint8],
     result: MonitorResult,
+    stride: int = 1,
 ) -> None:
-    """Score every transition ``t -> t+1`` whose five frames are all in ``images``."""
-    if index.size < HISTORY + 1:
+    """Score every transition ``t -> t+s`` (``s`` = stride) whose five frames
+    ``t-3s, .., t, t+s`` are all in ``images``; the score belongs to frame ``t+s``."""
+    offsets = np.arange(-HISTORY + 1, 2) * stride
+    if index.size <= offsets[-1] - offsets[0]:
         return
-    last = index.size - 1
-    ends = np.arange(HISTORY - 1, last)  # positions of t; t + 1 must exist
-    window = ends[:, None] + np.arange(-HISTORY + 1, 2)[None, :]  # (W, 5) positions
+    ends = np.arange(-offsets[0], index.size - offsets[-1])  # positions of t
+    window = ends[:, None] + offsets[None, :]  # (W, 5) positions
     frame_ids = index[window]
-    consecutive = (np.diff(frame_ids, axis=1) == 1).all(axis=1)
-    no_gap = ~plan.after_gap[frame_ids[:, 1:]].any(axis=1)
+    consecutive = (frame_ids[:, -1] - frame_ids[:, 0]) == offsets[-1] - offsets[0]
+    spans = frame_ids[:, :1] + np.arange(1, offsets[-1] - offsets[0] + 1)[None, :]
+    no_gap = ~plan.after_gap[np.clip(spans, 0, len(plan) - 1)].any(axis=1)
     steering = plan.steering[frame_ids]
     finite = np.isfinite(steering).all(axis=1)
     target_ids = frame_ids[:, -1]

@@ -429,6 +429,25 @@ def analyze_command(
         raise typer.Exit(1)
 
 
+@app.command("demo")
+def demo_command(
+    out: Annotated[Path, typer.Option("--out", help="Folder for drives and report.")] = Path(
+        "demo"
+    ),
+    train: Annotated[
+        bool, typer.Option("--train", help="Train small monitors instead of the shipped ones.")
+    ] = False,
+    device: DeviceOption = "cpu",
+) -> None:
+    """Simulate a drive with a controller fault and a system fault (plus a nominal one),
+    analyse them with the monitors and write the report."""
+    from .demo import run_demo
+
+    with _user_errors():
+        _check_device(device)
+        run_demo(out, train=train, device=device, echo=typer.echo)
+
+
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
     try:

@@ -191,3 +191,20 @@ def test_simulate_bad_options(tmp_path: Path, option: str, value: str, needle: s
     assert needle in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_two_faults_in_one_drive(tmp_path: Path) -> None:
+    truth = simulate(
+        tmp_path / "both.mcap",
+        SimConfig(scenario="late-right+actuator-stuck", seconds=50, seed=5, width=64, height=48),
+    )
+    kinds = [f["kind"] for f in truth["fault_intervals"]]
+    assert kinds == ["late-right", "actuator-stuck"]
+    first, second = truth["fault_intervals"]
+    assert first["end_s"] < second["start_s"]
+    assert truth["monitors"] == ["cfam", "sfam"]
+    f = frames_of(truth)
+    assert set(f["fault_kind"].tolist()) == {"", "late-right", "actuator-stuck"}
+    stuck = f["fault_kind"] == "actuator-stuck"
+    differs = np.abs(f["recorded"] - f["executed"]) > 1e-9
+    assert not differs[~stuck].any() and differs[stuck].mean() > 0.8

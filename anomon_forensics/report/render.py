@@ -189,7 +189,10 @@ def _incident_figures(
     chosen = {i.id: _strip_positions(i) for i in analysis.incidents}
     needed = {p for positions in chosen.values() for p in positions}
     if sfam is not None:
-        needed |= {p - k for positions in chosen.values() for p in positions for k in range(5)}
+        step = analysis.sfam_stride
+        needed |= {
+            p - k * step for positions in chosen.values() for p in positions for k in range(5)
+        }
     needed = {p for p in needed if 0 <= p < len(analysis.plan)}
     sizes = [DISPLAY_SIZE] + ([sfam.image_size] if sfam is not None else [])
     display: dict[int, np.ndarray] = {}
@@ -234,17 +237,17 @@ def _incident_figures(
             figure.savefig(figures / name, dpi=100)
             items.append({"title": label, "file": name})
         if sfam is not None and "sfam" in monitors:
+            step = analysis.sfam_stride
+            offsets = [step * k for k in range(HISTORY, -1, -1)]  # p-4s .. p
             pairs = [
                 p
                 for p in positions
-                if all(p - k in small for k in range(HISTORY + 1))
-                and np.isfinite(steering[p - HISTORY : p + 1]).all()
+                if all(p - o in small for o in offsets)
+                and np.isfinite([steering[p - o] for o in offsets]).all()
             ]
             if pairs:
-                history = np.stack(
-                    [np.stack([small[p - HISTORY + k] for k in range(HISTORY)]) for p in pairs]
-                )
-                actions = np.stack([steering[p - HISTORY : p + 1] for p in pairs])
+                history = np.stack([np.stack([small[p - o] for o in offsets[:-1]]) for p in pairs])
+                actions = np.stack([[steering[p - o] for o in offsets] for p in pairs])
                 predicted = sfam.predict(history, actions)
                 figure = plots.prediction_pairs(
                     [small[p] for p in pairs], list(predicted), [f"t={t_s[p]:.2f} s" for p in pairs]

@@ -24,6 +24,39 @@ from anomon_forensics.models.sfam import PredNet, PredNetState
 from .ssim import dssim
 
 
+def _phase_kernels(weight: Tensor) -> Tensor:
+    """A 3x3 kernel applied to a nearest-x2-upsampled input, rewritten as four 2x2 kernels
+    on the input itself (one per output phase), ``(4, out, in, 2, 2)`` in phase order
+    (0,0), (0,1), (1,0), (1,1)."""
+    w = weight
+    # Along one axis, phase 0 sees input offsets (-1, 0) with taps (w0, w1 + w2); phase 1 sees
+    # (0, +1) with taps (w0 + w1, w2).
+    rows = [
+        torch.stack([w[:, :, 0], w[:, :, 1] + w[:, :, 2]], dim=2),
+        torch.stack([w[:, :, 0] + w[:, :, 1], w[:, :, 2]], dim=2),
+    ]  # each (out, in, 2, 3)
+    kernels = []
+    for r in rows:
+        kernels.append(torch.stack([r[..., 0], r[..., 1] + r[..., 2]], dim=3))
+        kernels.append(torch.stack([r[..., 0] + r[..., 1], r[..., 2]], dim=3))
+    return torch.stack(kernels)
+
+
+def conv_of_upsampled(x: Tensor, phases: Tensor) -> Tensor:
+    """``conv3x3(nearest_up2(x), padding=1)`` computed at ``x``'s resolution (exact).
+
+    ``x: (B, C, h, w)``, ``phases`` from :func:`_phase_kernels` -> ``(B, out, 2h, 2w)``.
+    """
+    batch, _, h, w = x.shape
+    out = x.new_empty(batch, phases.shape[1], 2 * h, 2 * w)
+    # Padding (left, right, top, bottom) so each phase's 2x2 window covers its offsets.
+    pads = ((1, 0, 1, 0), (0, 1, 1, 0), (1, 0, 0, 1), (0, 1, 0, 1))
+    for phase, (pad, kernel) in enumerate(zip(pads, phases, strict=True)):
+        a, b = divmod(phase, 2)
+        out[:, :, a::2, b::2] = F.conv2d(F.pad(x, pad), kernel)
+    return out
+
+
 @dataclass
 class _SplitConv:
     """A gate convolution split by input channels into shared and per-candidate parts."""
@@ -31,6 +64,7 @@ class _SplitConv:
     shared_weight: Tensor  # over [E_l, R_l]
     down_weight: Tensor  # over up(R_{l+1}) or the tiled command
     bias: Tensor
+    down_phases: Tensor | None = None  # down_weight as phase kernels on R_{l+1} itself
 
 
 class DssimScorer:
@@ -50,7 +84,9 @@ class DssimScorer:
             shared = torch.cat([w[:, :e_channels], w[:, e_channels + td :]], dim=1)
             bias = conv.bias
             assert bias is not None
-            self.splits.append(_SplitConv(shared, w[:, e_channels : e_channels + td], bias))
+            down = w[:, e_channels : e_channels + td]
+            phases = _phase_kernels(down) if layer + 1 < config.layers else None
+            self.splits.append(_SplitConv(shared, down, bias, phases))
         top = config.layers - 1
         h, w_ = config.size_at(top)
         ones = torch.ones(1, 1, h, w_, device=weight.device, dtype=weight.dtype)
@@ -81,12 +117,12 @@ class DssimScorer:
             )  # (B, 4R, h, w)
             if r_down is None:  # the top layer: the command's part is u_i * map
                 per_candidate = self.grid.reshape(1, count, 1, 1, 1) * self.command_map
-            else:
-                up = F.interpolate(r_down, scale_factor=2, mode="nearest")
-                per_candidate = F.conv2d(up, split.down_weight, padding=1).unflatten(
+            else:  # conv over up(R_{l+1}), computed at R_{l+1}'s resolution
+                assert split.down_phases is not None
+                per_candidate = conv_of_upsampled(r_down, split.down_phases).unflatten(
                     0, (batch, count)
                 )
-            gates = shared[:, None] + per_candidate  # (B, M, 4R, h, w)
+            gates = per_candidate + shared[:, None]  # (B, M, 4R, h, w)
             r, _ = model.lstm_update(layer, gates, state.c[layer][:, None])
             r_down = r.flatten(0, 1)  # (B * M, R, h, w)
         assert r_down is not None

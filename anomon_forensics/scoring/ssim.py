@@ -36,10 +36,13 @@ def ssim(
     """``x, y: (B, C, H, W)`` -> SSIM ``(B,)``."""
     window = gaussian_window(window_size, sigma)
     c1, c2 = (K1 * data_range) ** 2, (K2 * data_range) ** 2
-    mu_x, mu_y = _blur(x, window), _blur(y, window)
-    sigma_x = _blur(x * x, window) - mu_x**2
-    sigma_y = _blur(y * y, window) - mu_y**2
-    sigma_xy = _blur(x * y, window) - mu_x * mu_y
+    channels = x.shape[1]
+    # All five local statistics in one filtering pass: [x, y, x^2, y^2, xy] as channels.
+    blurred = _blur(torch.cat([x, y, x * x, y * y, x * y], dim=1), window)
+    mu_x, mu_y, xx, yy, xy = blurred.split(channels, dim=1)
+    sigma_x = xx - mu_x**2
+    sigma_y = yy - mu_y**2
+    sigma_xy = xy - mu_x * mu_y
     luminance = (2 * mu_x * mu_y + c1) / (mu_x**2 + mu_y**2 + c1)
     structure = (2 * sigma_xy + c2) / (sigma_x + sigma_y + c2)
     return (luminance * structure).mean(dim=(2, 3)).mean(dim=1)

@@ -102,20 +102,26 @@ class Faults:
 
 
 def place_fault(
-    scenario: str, road: Road, speed_m_s: float, seconds: float, duration_s: float, seed: int
+    scenario: str,
+    road: Road,
+    speed_m_s: float,
+    seconds: float,
+    duration_s: float,
+    seed: int,
+    between_s: tuple[float, float] | None = None,
 ) -> float | None:
     """The arc length (m) where the fault starts, on a stretch of road where it matters.
 
     Right bends for ``late-right``, straights for ``early-left``, any bend for the faults that
     matter in turns. The fault starts a little into the stretch, after the first quarter of
-    the drive, and leaves time to show the aftermath.
+    the drive (or within ``between_s``), and leaves time to show the aftermath.
     """
     if scenario == "nominal":
         return None
     where = PLACEMENT[scenario]
     rng = np.random.default_rng(seed + 104729)
-    earliest = max(6.0, seconds * 0.25) * speed_m_s
-    latest = (seconds - duration_s - 4.0) * speed_m_s
+    first, last = between_s or (max(6.0, seconds * 0.25), seconds - duration_s - 4.0)
+    earliest, latest = first * speed_m_s, last * speed_m_s
     candidates = []
     for segment in road.segments:
         kind_ok = (
@@ -138,3 +144,67 @@ def place_fault(
             "use a longer --seconds or another --seed"
         )
     return float(candidates[int(rng.integers(len(candidates)))])
+
+
+COMMAND_CHAIN = ("late-right", "early-left", "actuator-stuck", "actuator-bias")
+
+
+def parse_scenario(name: str) -> list[str]:
+    """``late-right+actuator-stuck`` -> its parts; each must be a known scenario."""
+    parts = [p.strip() for p in name.split("+") if p.strip()]
+    unknown = [p for p in parts if p not in SCENARIOS]
+    if not parts or unknown:
+        raise ValueError(
+            f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}, or join faults "
+            "with '+' (late-right+actuator-stuck)"
+        )
+    if len(parts) > 1 and "nominal" in parts:
+        raise ValueError("'nominal' cannot be combined with a fault")
+    return parts
+
+
+class FaultSet:
+    """Several faults in one drive, each in its own window; the same interface as one."""
+
+    def __init__(self, faults: list[Faults]) -> None:
+        self.faults = faults
+        self._tick_in_window = [False] * len(faults)
+
+    def update(self, t: float, s_m: float, wheel_command: float) -> None:
+        for fault in self.faults:
+            fault.update(t, s_m, wheel_command)
+
+    def controller_output(self, t: float, good: float) -> float:
+        for fault in self.faults:
+            good = fault.controller_output(t, good)
+        return good
+
+    def actuator(self, t: float, published: float) -> float:
+        for index, fault in enumerate(self.faults):
+            self._tick_in_window[index] = fault.window is not None and fault.window.active(t)
+            published = fault.actuator(t, published)
+        return published
+
+    def grip_at(self, t: float) -> float:
+        grip = 1.0
+        for fault in self.faults:
+            grip *= fault.grip_at(t)
+        return grip
+
+    def camera(self, t: float) -> str | None:
+        for fault in self.faults:
+            effect = fault.camera(t)
+            if effect is not None:
+                return effect
+        return None
+
+    def active_kind(self, t: float) -> str:
+        """The fault a frame at ``t`` shows ('' for none). For faults of the command chain that
+        is decided by the command in force (published at the last controller tick)."""
+        for index, fault in enumerate(self.faults):
+            if fault.scenario in COMMAND_CHAIN:
+                if self._tick_in_window[index]:
+                    return fault.scenario
+            elif fault.window is not None and fault.window.active(t):
+                return fault.scenario
+        return ""

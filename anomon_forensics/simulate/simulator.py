@@ -19,7 +19,7 @@ from anomon_forensics.writers import LogWriter, stamp
 
 from .render import CameraConfig, Renderer, random_look
 from .road import Road, RoadConfig, generate_road
-from .scenarios import SCENARIOS, Faults, place_fault
+from .scenarios import SCENARIOS, Faults, FaultSet, parse_scenario, place_fault
 from .vehicle import PurePursuit, VehicleConfig, VehicleState, step
 
 #: Log times start here (2023-11-14T22:13:20Z), so stamps look like a real recording's.
@@ -87,10 +87,10 @@ class SimConfig:
     steering_jitter_s: float = 0.0005
 
     def check(self) -> None:
-        if self.scenario not in SCENARIOS:
-            raise UsageError(
-                f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
-            )
+        try:
+            parse_scenario(self.scenario)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
         if not 2.0 <= self.seconds <= 36_000:
             raise UsageError("--seconds must be between 2 and 36000")
         if self.camera_hz <= 0 or self.steering_hz <= 0:
@@ -108,6 +108,7 @@ class FrameTruth:
     lateral_offset_m: list[float] = field(default_factory=list)
     curvature: list[float] = field(default_factory=list)
     in_fault: list[bool] = field(default_factory=list)
+    fault_kind: list[str] = field(default_factory=list)
 
 
 def _apply_sensor_fault(
@@ -130,19 +131,38 @@ def output_paths(out: Path, fmt: str) -> tuple[Path, Path]:
     return out, out.with_name(out.name + ".truth.json")
 
 
-def _road_with_fault(config: SimConfig, env: Environment) -> tuple[Road, float | None]:
-    """The seed's road, or the first of its deterministic successors with a place for the fault."""
+def _road_with_faults(config: SimConfig, env: Environment) -> tuple[Road, FaultSet]:
+    """The seed's road, or the first of its deterministic successors with a place for every
+    fault; several faults get consecutive, separate parts of the drive."""
     speed = env.vehicle.speed_m_s
     length = speed * config.seconds + 100.0
+    parts = [p for p in parse_scenario(config.scenario) if p != "nominal"]
+    begin, end = max(6.0, config.seconds * 0.25), config.seconds - config.fault_duration_s - 4.0
+    share = (end - begin) / max(1, len(parts))
     for attempt in range(64):
         road = generate_road(length, config.seed + 7919 * attempt, env.road)
+        faults = []
         try:
-            start = place_fault(
-                config.scenario, road, speed, config.seconds, config.fault_duration_s, config.seed
-            )
+            for index, part in enumerate(parts):
+                between = (
+                    begin + index * share,
+                    begin
+                    + (index + 1) * share
+                    - (config.fault_duration_s + 4.0 if index + 1 < len(parts) else 0.0),
+                )
+                start = place_fault(
+                    part,
+                    road,
+                    speed,
+                    config.seconds,
+                    config.fault_duration_s,
+                    config.seed + index,
+                    between,
+                )
+                faults.append(Faults(part, start, config.fault_duration_s))
         except ValueError:
             continue
-        return road, start
+        return road, FaultSet(faults)
     raise UsageError(
         f"a {config.seconds:g} s drive is too short for a {config.scenario} fault; "
         "use a longer --seconds"
@@ -164,8 +184,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         raise UsageError(f"{out.parent} is not a folder")
     env = environment_preset(config.environment)
     speed = env.vehicle.speed_m_s
-    road, start_m = _road_with_fault(config, env)
-    faults = Faults(config.scenario, start_m, config.fault_duration_s)
+    road, faults = _road_with_faults(config, env)
     rng = np.random.default_rng(config.seed)
     look = random_look(rng, config.environment)
     camera = CameraConfig(
@@ -211,24 +230,26 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         tmp.rename(out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    monitors = list(SCENARIOS[config.scenario][1])
-    intervals = []
-    if faults.window is not None:
-        intervals.append(
-            {
-                "kind": config.scenario,
-                "fault_class": SCENARIOS[config.scenario][0],
-                "start_ns": T0_NS + int(faults.window.start_s * 1e9),
-                "end_ns": T0_NS + int(faults.window.end_s * 1e9),
-                "start_s": faults.window.start_s,
-                "end_s": faults.window.end_s,
-                "monitors": monitors,
-            }
-        )
+    parts = parse_scenario(config.scenario)
+    monitors = sorted({m for part in parts for m in SCENARIOS[part][1]})
+    classes = "+".join(dict.fromkeys(SCENARIOS[part][0] for part in parts))
+    intervals = [
+        {
+            "kind": fault.scenario,
+            "fault_class": SCENARIOS[fault.scenario][0],
+            "start_ns": T0_NS + int(fault.window.start_s * 1e9),
+            "end_ns": T0_NS + int(fault.window.end_s * 1e9),
+            "start_s": fault.window.start_s,
+            "end_s": fault.window.end_s,
+            "monitors": list(SCENARIOS[fault.scenario][1]),
+        }
+        for fault in faults.faults
+        if fault.window is not None
+    ]
     record: dict[str, Any] = {
         "schema_version": 1,
         "scenario": config.scenario,
-        "fault_class": SCENARIOS[config.scenario][0],
+        "fault_class": classes,
         "seed": config.seed,
         "environment": config.environment,
         "log": out.name,
@@ -254,7 +275,7 @@ def _run(
     env: Environment,
     state: VehicleState,
     controller: PurePursuit,
-    faults: Faults,
+    faults: FaultSet,
     renderer: Renderer,
     rng: np.random.Generator,
     writer: LogWriter,
@@ -301,15 +322,6 @@ def _run(
     published = 0.0
     executed = 0.0
     frozen: np.ndarray | None = None
-    # For faults of the command chain, a frame is faulty when the command in force at it was
-    # published (or executed) inside the window; for the others, by the frame's own time.
-    command_fault = config.scenario in (
-        "late-right",
-        "early-left",
-        "actuator-stuck",
-        "actuator-bias",
-    )
-    tick_in_fault = False
     encode = [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality]
     while events:
         t, _, kind = heapq.heappop(events)
@@ -324,7 +336,6 @@ def _run(
             good = controller.command(state, road, vehicle)
             published = faults.controller_output(t, good)
             executed = faults.actuator(t, published)
-            tick_in_fault = faults.window is not None and faults.window.active(t)
             message = {
                 "header": {"stamp": stamp(stamp_ns), "frame_id": "base_link"},
                 "drive": {"steering_angle": published, "speed": state.speed},
@@ -356,5 +367,6 @@ def _run(
         truth.wheel.append(state.wheel_angle / vehicle.max_wheel_angle_rad)
         truth.lateral_offset_m.append(lateral - vehicle.lane_offset_m)
         truth.curvature.append(float(road.curvature_at(s_now)))
-        in_window = faults.window is not None and faults.window.active(t)
-        truth.in_fault.append(tick_in_fault if command_fault else in_window)
+        kind = faults.active_kind(t)
+        truth.in_fault.append(bool(kind))
+        truth.fault_kind.append(kind)

@@ -5,7 +5,7 @@ L_D = D(u, x) + [m - D(G(z, x), x)]^+ and L_G = D(G(z, x), x), per sample, with 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +13,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from anomon_forensics import __version__
 from anomon_forensics.detect import calibrate
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
@@ -21,6 +20,7 @@ from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.energy import EnergyScorer, images_to_tensor, score_curves
 
+from .common import fingerprint, load_resume, model_payload, resume_path
 from .data import FrameSet, load_frames
 from .progress import TrainingProgress
 
@@ -205,50 +205,39 @@ def train_cfam(
     size = (config.image_size, config.image_size)
     frames = load_frames(paths, size, options.held_back_fraction, **drive_options)
     trainer = CfamTrainer(frames, options)
-    resume = out.with_name(out.name + ".resume.pt")
-    fingerprint = {"logs": [log["sha256"] for log in frames.logs], "options": asdict(options)}
-    if resume.is_file():
-        state = torch.load(resume, map_location=trainer.device, weights_only=True)
-        if state.get("fingerprint") == fingerprint:
-            trainer.restore(state)
+    resume, expected = resume_path(out), fingerprint(frames, options)
+    state = load_resume(out, expected, trainer.device)
+    if state is not None:
+        trainer.restore(state)
     with TrainingProgress(
         "cfam", options.epochs, trainer.batches_per_epoch(), options.quiet
     ) as bar:
         while trainer.epoch < options.epochs:
             summary = trainer.run_epoch(bar)
             bar.epoch(trainer.epoch, summary)
-            torch.save({**trainer.state(), "fingerprint": fingerprint}, resume)
+            torch.save({**trainer.state(), "fingerprint": expected}, resume)
     trainer.use_best()
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
     calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
-    payload = {
-        "tool_version": __version__,
-        "config": config.as_dict(),
-        "state_dict": trainer.discriminator.cpu().state_dict(),
-        "steering": {
-            "low": trainer.scale.low,
-            "high": trainer.scale.high,
-            "grid_size": options.grid_size,
-            "field": frames.logs[0]["steering_field"],
-        },
-        "image_size": [config.image_size, config.image_size],
-        "frame_interval_ns": frames.frame_interval_ns,
-        "threshold": calibration.threshold,
-        "window": {"k": calibration.k, "n": calibration.n},
-        "calibration": calibration.as_dict(),
-        "provenance": {
-            "logs": frames.logs,
-            "epochs": trainer.epoch,
+    payload = model_payload(
+        config=config.as_dict(),
+        state_dict=trainer.discriminator.cpu().state_dict(),
+        scale=trainer.scale,
+        grid_size=options.grid_size,
+        frames=frames,
+        image_size=[config.image_size, config.image_size],
+        frame_interval_ns=frames.frame_interval_ns,
+        calibration=calibration,
+        options=options,
+        epochs=trainer.epoch,
+        history=trainer.history,
+        provenance={
             "best_epoch": trainer.best["epoch"] if trainer.best else trainer.epoch,
-            "seed": options.seed,
-            "options": asdict(options),
-            "final_losses": trainer.history[-1] if trainer.history else {},
-            "history": trainer.history,
             "training_frames": int(trainer.train_index.size),
             "held_back_frames": int(trainer.val_index.size),
         },
-    }
+    )
     save_model(out, "cfam", payload)
     resume.unlink(missing_ok=True)
     return payload

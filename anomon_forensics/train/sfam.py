@@ -10,7 +10,7 @@ the 15-class softmax (Lee et al. 2018), plus the stage-1 loss that anchors it to
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from anomon_forensics import __version__
 from anomon_forensics.detect import calibrate
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import save_model
@@ -31,6 +30,7 @@ from anomon_forensics.scoring.dssim import DssimScorer, frames_to_tensor
 from anomon_forensics.scoring.energy import score_curves
 from anomon_forensics.scoring.ssim import dssim, ssim
 
+from .common import fingerprint, load_resume, model_payload, resume_path
 from .data import FrameSet, load_frames
 from .progress import TrainingProgress
 
@@ -52,6 +52,8 @@ class SfamTrainOptions:
     grid_size: int = 15
     #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
     stride: int = 1
+    #: Train on this many randomly drawn sequences per epoch (0: all of them).
+    sequences_per_epoch: int = 0
     quiet: bool = False
 
 
@@ -150,6 +152,8 @@ class SfamTrainer:
         self.model.train()
         self.critic.train()
         order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train_ends)
+        if self.options.sequences_per_epoch:
+            order = order[: self.options.sequences_per_epoch]
         size = self.options.batch_size
         totals: dict[str, float] = {}
         steps = 0
@@ -168,7 +172,10 @@ class SfamTrainer:
         return summary
 
     def batches_per_epoch(self) -> int:
-        return max(1, int(np.ceil(self.train_ends.size / self.options.batch_size)))
+        count = self.train_ends.size
+        if self.options.sequences_per_epoch:
+            count = min(count, self.options.sequences_per_epoch)
+        return max(1, int(np.ceil(count / self.options.batch_size)))
 
     @torch.inference_mode()
     def held_back_curves(self, limit: int | None = None) -> dict[str, np.ndarray]:
@@ -244,54 +251,43 @@ def train_sfam(
         paths, (config.width, config.height), options.held_back_fraction, **drive_options
     )
     trainer = SfamTrainer(frames, options)
-    resume = out.with_name(out.name + ".resume.pt")
-    fingerprint = {"logs": [log["sha256"] for log in frames.logs], "options": asdict(options)}
-    if resume.is_file():
-        state = torch.load(resume, map_location=trainer.device, weights_only=True)
-        if state.get("fingerprint") == fingerprint:
-            trainer.restore(state)
+    resume, expected = resume_path(out), fingerprint(frames, options)
+    state = load_resume(out, expected, trainer.device)
+    if state is not None:
+        trainer.restore(state)
     total = options.epochs + options.adversarial_epochs
     with TrainingProgress("sfam", total, trainer.batches_per_epoch(), options.quiet) as bar:
         while trainer.epoch < total:
             summary = trainer.run_epoch(bar, adversarial=trainer.epoch >= options.epochs)
             bar.epoch(trainer.epoch, summary)
-            torch.save({**trainer.state(), "fingerprint": fingerprint}, resume)
+            torch.save({**trainer.state(), "fingerprint": expected}, resume)
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
-    payload = {
-        "tool_version": __version__,
-        "config": config.as_dict(),
-        "state_dict": trainer.model.cpu().state_dict(),
-        "steering": {
-            "low": trainer.scale.low,
-            "high": trainer.scale.high,
-            "grid_size": options.grid_size,
-            "field": frames.logs[0]["steering_field"],
+    payload = model_payload(
+        config=config.as_dict(),
+        state_dict=trainer.model.cpu().state_dict(),
+        scale=trainer.scale,
+        grid_size=options.grid_size,
+        frames=frames,
+        image_size=[config.width, config.height],
+        frame_interval_ns=frames.frame_interval_ns * options.stride,
+        calibration=calibration,
+        options=options,
+        epochs=trainer.epoch,
+        history=trainer.history,
+        provenance={
+            "training_sequences": int(trainer.train_ends.size),
+            "held_back_sequences": int(trainer.val_ends.size),
         },
-        "image_size": [config.width, config.height],
-        "frame_interval_ns": frames.frame_interval_ns * options.stride,
-        "threshold": calibration.threshold,
-        "window": {"k": calibration.k, "n": calibration.n},
-        "calibration": calibration.as_dict(),
-        "quality": {
+        quality={
             "held_back_dssim": float(held["predicted"].mean()),
             "held_back_copy_last_dssim": float(held["copy_last"].mean()),
             "held_back_dssim_spread": float(
                 (held["curves"].max(axis=1) - held["curves"].min(axis=1)).mean()
             ),
         },
-        "provenance": {
-            "logs": frames.logs,
-            "epochs": trainer.epoch,
-            "seed": options.seed,
-            "options": asdict(options),
-            "final_losses": trainer.history[-1] if trainer.history else {},
-            "history": trainer.history,
-            "training_sequences": int(trainer.train_ends.size),
-            "held_back_sequences": int(trainer.val_ends.size),
-        },
-    }
+    )
     save_model(out, "sfam", payload)
     resume.unlink(missing_ok=True)
     return payload

@@ -1,0 +1,77 @@
+"""What both monitors' training runs share: resuming, and the model file's common fields."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from anomon_forensics import __version__
+from anomon_forensics.detect import Calibration
+from anomon_forensics.models.steering import SteeringScale
+
+from .data import FrameSet
+
+
+def resume_path(out: Path) -> Path:
+    return out.with_name(out.name + ".resume.pt")
+
+
+def fingerprint(frames: FrameSet, options: Any) -> dict[str, Any]:
+    """What a resume file must match: the same logs (by hash) and the same options."""
+    return {"logs": [log["sha256"] for log in frames.logs], "options": asdict(options)}
+
+
+def load_resume(out: Path, expected: dict[str, Any], device: torch.device) -> dict[str, Any] | None:
+    """The saved training state for ``out``, when it belongs to the same run."""
+    path = resume_path(out)
+    if not path.is_file():
+        return None
+    state = torch.load(path, map_location=device, weights_only=True)
+    return state if state.get("fingerprint") == expected else None
+
+
+def model_payload(
+    *,
+    config: dict[str, Any],
+    state_dict: dict[str, Any],
+    scale: SteeringScale,
+    grid_size: int,
+    frames: FrameSet,
+    image_size: list[int],
+    frame_interval_ns: int,
+    calibration: Calibration,
+    options: Any,
+    epochs: int,
+    history: list[dict[str, float]],
+    **extra: Any,
+) -> dict[str, Any]:
+    """The fields of the model-file contract (DESIGN.md section 4) common to both monitors."""
+    return {
+        "tool_version": __version__,
+        "config": config,
+        "state_dict": state_dict,
+        "steering": {
+            "low": scale.low,
+            "high": scale.high,
+            "grid_size": grid_size,
+            "field": frames.logs[0]["steering_field"],
+        },
+        "image_size": image_size,
+        "frame_interval_ns": frame_interval_ns,
+        "threshold": calibration.threshold,
+        "window": {"k": calibration.k, "n": calibration.n},
+        "calibration": calibration.as_dict(),
+        "provenance": {
+            "logs": frames.logs,
+            "epochs": epochs,
+            "seed": options.seed,
+            "options": asdict(options),
+            "final_losses": history[-1] if history else {},
+            "history": history,
+            **extra.pop("provenance", {}),
+        },
+        **extra,
+    }

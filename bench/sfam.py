@@ -1,0 +1,81 @@
+"""SFAM speed: DSSIM-curve frames per second (fast vs naive, M = 15) and training time.
+
+    python bench/sfam.py [--frames 32] [--batch 8]
+
+For the ``fast`` and ``paper`` presets with random weights: frames per second of DSSIM curves
+over 15 candidates by the exact fast path (shared recurrent state, split gate convolutions)
+and by the naive path (the whole model once per candidate) in the same run, and the ratio.
+Then the time of stage-1 training steps (batch 16), as seconds per 1,000 sequences.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
+from anomon_forensics.scoring.dssim import DssimScorer, naive_dssim_curves
+from anomon_forensics.scoring.ssim import ssim
+
+
+def rate(run: object, frames: int, batch: int) -> float:
+    run()  # warm-up
+    start = time.perf_counter()
+    for _ in range(max(1, frames // batch)):
+        run()
+    return max(1, frames // batch) * batch / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=32)
+    parser.add_argument("--batch", type=int, default=8)
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU")
+    grid = torch.linspace(-1, 1, 15)
+    for preset in ("fast", "paper"):
+        config = SfamConfig.preset(preset)
+        model = PredNet(config).eval()
+        frames = torch.rand(args.batch, 4, 3, config.height, config.width)
+        actions = torch.rand(args.batch, 4) * 2 - 1
+        target = torch.rand(args.batch, 3, config.height, config.width)
+        scorer = DssimScorer(model, grid)
+        fast = rate(
+            lambda s=scorer, f=frames, a=actions, t=target: s.curves(f, a, t),
+            args.frames,
+            args.batch,
+        )
+        naive = rate(
+            lambda m=model, f=frames, a=actions, t=target: naive_dssim_curves(m, f, a, grid, t),
+            args.batch,
+            args.batch,
+        )
+        print(
+            f"{preset:>5} ({config.width}x{config.height}): fast {fast:7.1f} frames/s, naive "
+            f"{naive:7.1f} frames/s, fast/naive {fast / naive:5.1f}x"
+        )
+        model.train()
+        optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+        batch = torch.rand(16, 4, 3, config.height, config.width)
+        nxt, last = torch.rand(16, 3, config.height, config.width), batch[:, -1]
+        acts = torch.rand(16, 5)
+        steps = 6 if preset == "fast" else 2
+        start = time.perf_counter()
+        for _ in range(steps):
+            prediction, errors = model(batch, acts)
+            loss = 0.1 * mean_error(errors) - ssim(prediction, nxt) + 0.5 * ssim(prediction, last)
+            optimiser.zero_grad()
+            loss.mean().backward()
+            optimiser.step()
+        per_sequence = (time.perf_counter() - start) / (steps * 16)
+        print(
+            f"{'':>5}  training: {1000 * per_sequence:6.1f} s per 1,000 sequences "
+            f"({1 / per_sequence:.1f} sequences/s, batch 16)"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""Train the monitors shipped in anomon_forensics/shipped/ (used by ``anomon-forensics demo``).
+
+    .venv/bin/python scripts/train_shipped_models.py [--data bench/_data/shipped] [--only cfam|sfam]
+
+Recipe (deterministic for a given machine and torch build):
+- four nominal 120 s road drives from the simulator, seeds 100-103 (the defaults of
+  ``SimConfig``, 320x240 JPEG at 20 Hz, steering at 50 Hz);
+- CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
+- SFAM: the fast preset (48x64), 5 stage-1 epochs and 1 adversarial epoch of 3,000 random
+  sequences each, batch 16, seed 0, every 2nd frame (10 Hz), ``SfamTrainOptions``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from anomon_forensics.shipped import CFAM, SFAM
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
+from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
+
+SEEDS = (100, 101, 102, 103)
+CFAM_OPTIONS = CfamTrainOptions(epochs=5)
+SFAM_OPTIONS = SfamTrainOptions(
+    preset="fast", epochs=5, adversarial_epochs=1, stride=2, sequences_per_epoch=3000
+)
+
+
+def drives(folder: Path) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for seed in SEEDS:
+        path = folder / f"train{seed}.mcap"
+        if not path.exists():
+            simulate(path, SimConfig(seed=seed, seconds=120))
+        paths.append(path)
+    return paths
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path("bench/_data/shipped"))
+    parser.add_argument("--only", choices=("cfam", "sfam"))
+    args = parser.parse_args()
+    logs = drives(args.data)
+    if args.only in (None, "cfam"):
+        train_cfam(logs, args.data / "cfam.pt", CFAM_OPTIONS)
+        shutil.copy(args.data / "cfam.pt", CFAM)
+        print(f"wrote {CFAM}")
+    if args.only in (None, "sfam"):
+        train_sfam(logs, args.data / "sfam.pt", SFAM_OPTIONS)
+        shutil.copy(args.data / "sfam.pt", SFAM)
+        print(f"wrote {SFAM}")
+
+
+if __name__ == "__main__":
+    main()
