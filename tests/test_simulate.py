@@ -207,4 +207,5 @@ def test_two_faults_in_one_drive(tmp_path: Path) -> None:
     assert set(f["fault_kind"].tolist()) == {"", "late-right", "actuator-stuck"}
     stuck = f["fault_kind"] == "actuator-stuck"
     differs = np.abs(f["recorded"] - f["executed"]) > 1e-9
-    assert not differs[~stuck].any() and differs[stuck].mean() > 0.8
+    assert not differs[~stuck].any()
+    assert differs[stuck].mean() > 0.8
