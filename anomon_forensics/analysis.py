@@ -8,6 +8,7 @@ on the frame it validates. Only per-frame scalars and the curves (frames x N flo
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,6 +97,8 @@ class Analysis:
     resampled_to_ns: int | None = None
     #: Frames of the read log one SFAM step spans.
     sfam_stride: int = 1
+    #: Seconds spent per stage: decode (reading and decoding frames), cfam, sfam.
+    timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def t_s(self) -> npt.NDArray[np.float64]:
@@ -167,16 +170,18 @@ def analyze_drive(
     if cfam is None and sfam is None:
         raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
     interval = _frame_interval(cfam, sfam)
-    with open_drive(path, **options.drive_options()) as probe:
-        median = probe.plan.quality.median_frame_interval_ns
-        _check_rate(path, probe.plan, interval)
-    resample = interval if median and median < 0.75 * interval else None
-    with open_drive(path, frame_interval_ns=resample, **options.drive_options()) as drive:
+    with open_drive(path, **options.drive_options()) as drive:
+        median = drive.plan.quality.median_frame_interval_ns
+        _check_rate(path, drive.plan, interval)
+        resample = interval if median and median < 0.75 * interval else None
+        if resample is not None:
+            drive.plan = drive.plan.resampled(resample)
         plan = drive.plan
         for monitor, name in ((cfam, "CFAM"), (sfam, "SFAM")):
             if monitor is not None:
                 _check_range(path, plan, name, monitor.scale.low, monitor.scale.high)
-        monitors = _score(drive, cfam, sfam, options, on_batch)
+        timings: dict[str, float] = {"decode": 0.0, "cfam": 0.0, "sfam": 0.0}
+        monitors = _score(drive, cfam, sfam, options, on_batch, timings)
         warnings = drive.warnings
     if options.window is not None:
         for result in monitors.values():
@@ -186,7 +191,7 @@ def analyze_drive(
     if options.sfam_threshold is not None and "sfam" in monitors:
         monitors["sfam"].threshold = options.sfam_threshold
     stride = sfam_stride(cfam, sfam) if sfam is not None else 1
-    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride)
+    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride, timings)
     analysis.incidents = find_incidents(analysis)
     return analysis
 
@@ -216,6 +221,7 @@ def _score(
     sfam: SfamMonitor | None,
     options: AnalyzeOptions,
     on_batch: Callable[[int, int], None] | None,
+    timings: dict[str, float],
 ) -> dict[str, MonitorResult]:
     plan = drive.plan
     frames = len(plan)
@@ -231,7 +237,10 @@ def _score(
     carry_index = np.zeros(0, dtype=np.int64)
     carry_images = np.zeros((0, 1, 1, 3), dtype=np.uint8)
     done = 0
+    clock = time.perf_counter()
     for batch in drive.batches(size=sizes[0], batch_size=options.batch_size, also=sizes[1:]):
+        timings["decode"] += time.perf_counter() - clock
+        clock = time.perf_counter()
         if cfam is not None:
             energy, scores = cfam.score(batch.images, batch.steering)
             result = results["cfam"]
@@ -240,6 +249,8 @@ def _score(
             result.deviation[batch.index] = np.where(
                 np.isfinite(batch.steering), scores.deviation, np.nan
             )
+            timings["cfam"] += time.perf_counter() - clock
+            clock = time.perf_counter()
         if sfam is not None:
             images = batch.extra.get(sfam.image_size, batch.images)
             if carry_images.shape[1:] != images.shape[1:]:
@@ -248,9 +259,11 @@ def _score(
             stack = np.concatenate([carry_images, images])
             _score_sfam(sfam, plan, index, stack, results["sfam"], stride)
             carry_index, carry_images = index[-carry:], stack[-carry:]
+            timings["sfam"] += time.perf_counter() - clock
         done += batch.index.size
         if on_batch is not None:
             on_batch(done, frames)
+        clock = time.perf_counter()
     return results
 
 

@@ -19,7 +19,7 @@ Example::
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -77,9 +77,16 @@ class FramePlan:
     command_values: npt.NDArray[np.float64]
     quality: align.DataQuality
     warnings: list[str] = field(default_factory=list)
+    streams: Streams | None = None
+    options: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.stamp_ns.size)
+
+    def resampled(self, frame_interval_ns: int | None) -> FramePlan:
+        """The same streams at another frame interval, without reading the log again."""
+        assert self.streams is not None
+        return align_streams(self.streams, frame_interval_ns, **self.options)
 
 
 @dataclass
@@ -166,6 +173,52 @@ def build_plan(
     command_ns, command_values = command_ns[order], command_values[order]
 
     quality.median_frame_interval_ns = align.median_interval(stamps)
+    selection = Selection(
+        camera_topic=camera,
+        camera_type=types[camera],
+        steering_topic=steering,
+        steering_type=types[steering],
+        steering_field=field_path,
+        time_source=time_source,
+    )
+    streams = Streams(
+        selection,
+        ordinal,
+        stamps,
+        log_ns,
+        command_ns,
+        command_values,
+        quality,
+        list(reader.warnings),
+    )
+    return align_streams(streams, frame_interval_ns, interpolate, max_age_ns)
+
+
+@dataclass
+class Streams:
+    """What the first pass read: the camera frames in time order (``(F,)`` each) and the
+    finite steering commands sorted by time, before any resampling."""
+
+    selection: Selection
+    ordinal: npt.NDArray[np.int64]
+    stamp_ns: npt.NDArray[np.int64]
+    log_ns: npt.NDArray[np.int64]
+    command_ns: npt.NDArray[np.int64]
+    command_values: npt.NDArray[np.float64]
+    quality: align.DataQuality
+    warnings: list[str]
+
+
+def align_streams(
+    streams: Streams,
+    frame_interval_ns: int | None = None,
+    interpolate: bool = False,
+    max_age_ns: int | None = None,
+) -> FramePlan:
+    """Resample the frames (when asked) and pair each with its command."""
+    quality = replace(streams.quality, gaps=[])
+    ordinal, stamps, log_ns = streams.ordinal, streams.stamp_ns, streams.log_ns
+    command_ns, command_values = streams.command_ns, streams.command_values
     if frame_interval_ns:
         picked = align.resample_indices(stamps, frame_interval_ns)
         quality.resampled_away = int(stamps.size - picked.size)
@@ -178,17 +231,8 @@ def build_plan(
     values = aligner(stamps, command_ns, command_values, age)
     quality.frames = int(stamps.size)
     quality.frames_without_command = int(np.sum(np.isnan(values)))
-
-    selection = Selection(
-        camera_topic=camera,
-        camera_type=types[camera],
-        steering_topic=steering,
-        steering_type=types[steering],
-        steering_field=field_path,
-        time_source=time_source,
-    )
     return FramePlan(
-        selection=selection,
+        selection=streams.selection,
         ordinal=ordinal,
         stamp_ns=stamps,
         log_ns=log_ns,
@@ -198,7 +242,9 @@ def build_plan(
         command_ns=command_ns,
         command_values=command_values,
         quality=quality,
-        warnings=list(reader.warnings),
+        warnings=list(streams.warnings),
+        streams=streams,
+        options={"interpolate": interpolate, "max_age_ns": max_age_ns},
     )
 
 

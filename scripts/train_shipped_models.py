@@ -6,8 +6,8 @@ Recipe (deterministic for a given machine and torch build):
 - four nominal 120 s road drives from the simulator, seeds 100-103 (the defaults of
   ``SimConfig``, 320x240 JPEG at 20 Hz, steering at 50 Hz);
 - CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
-- SFAM: the fast preset (48x64), 5 stage-1 epochs and 1 adversarial epoch of 3,000 random
-  sequences each, batch 16, seed 0, every 2nd frame (10 Hz), ``SfamTrainOptions``.
+- SFAM: the fast preset (48x64), 4 stage-1 epochs and 2 adversarial epochs of 3,000 random
+  sequences each, batch 16, seed 0, every 4th frame (5 Hz), ``SfamTrainOptions``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 SEEDS = (100, 101, 102, 103)
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
-    preset="fast", epochs=5, adversarial_epochs=1, stride=2, sequences_per_epoch=3000
+    preset="fast", epochs=4, adversarial_epochs=2, stride=4, sequences_per_epoch=3000
 )
 
 
