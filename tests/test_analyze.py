@@ -222,8 +222,9 @@ def test_log_strings_are_escaped(setup: dict[str, Path], tmp_path: Path) -> None
     code, _, stderr = analyze(setup, setup["weird"], tmp_path / "r", "--cfam-threshold", "0")
     assert code == 0, stderr
     html = (tmp_path / "r" / "index.html").read_text()
-    assert "<script>" not in html
+    assert "<script>alert(1)</script>" not in html
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert html.count("<script") == 1  # the page's own image check, nothing from the log
 
 
 def test_an_interrupted_analysis_leaves_no_report(

@@ -103,19 +103,15 @@ def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_a_short_training_lowers_the_discriminator_loss(nominal_drive: Path) -> None:
+def test_a_short_training_learns_the_steering(nominal_drive: Path) -> None:
     frames = load_frames([nominal_drive], (32, 32))
     trainer = CfamTrainer(frames, CfamTrainOptions(preset="small", batch_size=32, quiet=True))
-    index = trainer.train_index[:32]
-    u, x = trainer._batch(index, train=False)
-    with torch.no_grad():
-        before = float(trainer.discriminator.eval()(u, x).mean())
-    for _ in range(60):
-        batch = np.random.default_rng(len(trainer.history)).choice(trainer.train_index, 32)
-        trainer.train_step(*trainer._batch(batch, train=True))
-    with torch.no_grad():
-        after = float(trainer.discriminator.eval()(u, x).mean())
-    assert after < 0.5 * before
+    before = trainer.validate()["val_median_deviation"]
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        trainer.train_step(*trainer._batch(rng.choice(trainer.train_index, 32), train=True))
+    after = trainer.validate()["val_median_deviation"]
+    assert after < 0.7 * before  # the energy minimum moved toward the recorded commands
 
 
 def test_train_writes_a_loadable_calibrated_model(nominal_drive: Path, tmp_path: Path) -> None:
