@@ -298,6 +298,13 @@ def train_sfam_command(
     stride: Annotated[
         int, typer.Option("--stride", help="Train at every stride-th frame of the logs.")
     ] = 1,
+    copy_penalty: Annotated[
+        float,
+        typer.Option("--copy-penalty", help="Weight of the SSIM(pred, x_t) term (paper: 0.5)."),
+    ] = 0.5,
+    sequences_per_epoch: Annotated[
+        int, typer.Option("--sequences-per-epoch", help="Random sequences per epoch (0: all).")
+    ] = 0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarm_rate: Annotated[
@@ -324,6 +331,8 @@ def train_sfam_command(
             batch_size=batch_size,
             lr=lr,
             stride=stride,
+            copy_penalty=copy_penalty,
+            sequences_per_epoch=sequences_per_epoch,
             seed=seed,
             device=device,
             false_alarm_rate=false_alarm_rate,

@@ -3,9 +3,10 @@
     .venv/bin/python scripts/train_shipped_models.py [--data bench/_data/shipped] [--only cfam|sfam]
 
 Recipe (deterministic for a given machine and torch build):
-- four nominal 120 s road drives from the simulator, seeds 100-103 (the defaults of
-  ``SimConfig``, 320x240 JPEG at 20 Hz, steering at 50 Hz);
+- four nominal 120 s road drives from the simulator, seeds 100-103 (``SimConfig`` defaults,
+  320x240 JPEG at 20 Hz, steering at 50 Hz, but gusts of strength 1.0);
 - CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
+  SFAM trains on the same seeds with the default gusts (0.6);
 - SFAM: the fast preset (48x64), 4 stage-1 epochs and 2 adversarial epochs of 3,000 random
   sequences each, batch 16, seed 0, every 4th frame (5 Hz), ``SfamTrainOptions``.
 """
@@ -22,19 +23,22 @@ from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 SEEDS = (100, 101, 102, 103)
+#: Stronger gusts than the simulator's default (0.6): nominal driving with recoveries from up
+#: to ~2.4 m off the lane centre, which CFAM needs to judge a vehicle that has left its lane.
+TRAIN_GUST = 1.0
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast", epochs=4, adversarial_epochs=2, stride=4, sequences_per_epoch=3000
 )
 
 
-def drives(folder: Path) -> list[Path]:
+def drives(folder: Path, gust: float) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for seed in SEEDS:
-        path = folder / f"train{seed}.mcap"
+        path = folder / f"train{seed}_gust{gust:g}.mcap"
         if not path.exists():
-            simulate(path, SimConfig(seed=seed, seconds=120))
+            simulate(path, SimConfig(seed=seed, seconds=120, gust=gust))
         paths.append(path)
     return paths
 
@@ -44,13 +48,12 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path("bench/_data/shipped"))
     parser.add_argument("--only", choices=("cfam", "sfam"))
     args = parser.parse_args()
-    logs = drives(args.data)
     if args.only in (None, "cfam"):
-        train_cfam(logs, args.data / "cfam.pt", CFAM_OPTIONS)
+        train_cfam(drives(args.data, TRAIN_GUST), args.data / "cfam.pt", CFAM_OPTIONS)
         shutil.copy(args.data / "cfam.pt", CFAM)
         print(f"wrote {CFAM}")
     if args.only in (None, "sfam"):
-        train_sfam(logs, args.data / "sfam.pt", SFAM_OPTIONS)
+        train_sfam(drives(args.data, SimConfig.gust), args.data / "sfam.pt", SFAM_OPTIONS)
         shutil.copy(args.data / "sfam.pt", SFAM)
         print(f"wrote {SFAM}")
 

@@ -141,7 +141,12 @@ def test_stage_two_runs_and_the_critic_has_k_plus_one_outputs(nominal_drive: Pat
 def test_train_writes_a_loadable_model(nominal_drive: Path, tmp_path: Path) -> None:
     out = tmp_path / "sfam.pt"
     options = SfamTrainOptions(
-        preset="small", epochs=1, adversarial_epochs=1, batch_size=8, quiet=True
+        preset="small",
+        epochs=1,
+        adversarial_epochs=1,
+        batch_size=8,
+        sequences_per_epoch=64,
+        quiet=True,
     )
     payload = train_sfam([nominal_drive], out, options)
     record = load_model(out, "sfam")

@@ -52,6 +52,8 @@ class SfamTrainOptions:
     grid_size: int = 15
     #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
     stride: int = 1
+    #: Weight of the SSIM(pred, x_t) term that discourages copying the last frame (paper: 0.5).
+    copy_penalty: float = 0.5
     #: Train on this many randomly drawn sequences per epoch (0: all of them).
     sequences_per_epoch: int = 0
     quiet: bool = False
@@ -104,7 +106,11 @@ class SfamTrainer:
         self, frames: Tensor, actions: Tensor, target: Tensor, last: Tensor
     ) -> tuple[Tensor, Tensor]:
         prediction, errors = self.model(frames, actions)
-        loss = 0.1 * mean_error(errors) - ssim(prediction, target) + 0.5 * ssim(prediction, last)
+        loss = (
+            0.1 * mean_error(errors)
+            - ssim(prediction, target)
+            + self.options.copy_penalty * ssim(prediction, last)
+        )
         return loss.mean(), prediction
 
     def stage1_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
