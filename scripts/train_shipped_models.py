@@ -7,8 +7,10 @@ Recipe (deterministic for a given machine and torch build):
   320x240 JPEG at 20 Hz, steering at 50 Hz, but gusts of strength 1.0);
 - CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
   SFAM trains on the same seeds with the default gusts (0.6);
-- SFAM: the fast preset (48x64), 4 stage-1 epochs and 2 adversarial epochs of 3,000 random
-  sequences each, batch 16, seed 0, every 4th frame (5 Hz), ``SfamTrainOptions``.
+- SFAM: the fast preset (48x64), 5 stage-1 epochs of 3,000 random sequences each, no
+  adversarial epoch, batch 16, seed 0, every 4th frame (5 Hz), and a copy penalty of 0.1
+  instead of the paper's 0.5 (at 0.5 the predictions came out washed out and worse than
+  copying the last frame), ``SfamTrainOptions``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,12 @@ SEEDS = (100, 101, 102, 103)
 TRAIN_GUST = 1.0
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
-    preset="fast", epochs=4, adversarial_epochs=2, stride=4, sequences_per_epoch=3000
+    preset="fast",
+    epochs=5,
+    adversarial_epochs=0,
+    stride=4,
+    copy_penalty=0.1,
+    sequences_per_epoch=3000,
 )
 
 
