@@ -8,15 +8,16 @@ exists to produce contrastive samples during training. Commands are normalised t
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
+from .config import ChannelsConfig
+
 
 @dataclass(frozen=True)
-class CfamConfig:
+class CfamConfig(ChannelsConfig):
     """Network sizes. The default is the paper's; :meth:`small` is for tests."""
 
     image_size: int = 128
@@ -43,17 +44,6 @@ class CfamConfig:
         if name not in presets:
             raise ValueError(f"unknown CFAM preset {name!r}; choose one of {', '.join(presets)}")
         return presets[name]
-
-    def as_dict(self) -> dict[str, Any]:
-        values = asdict(self)
-        values["channels"] = list(self.channels)
-        return values
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> CfamConfig:
-        values = dict(values)
-        values["channels"] = tuple(values["channels"])
-        return cls(**values)
 
 
 class ImageTower(nn.Module):

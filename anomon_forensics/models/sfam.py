@@ -14,16 +14,17 @@ yields the prediction of ``x_{t+1}``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .config import ChannelsConfig
+
 
 @dataclass(frozen=True)
-class SfamConfig:
+class SfamConfig(ChannelsConfig):
     height: int = 120
     width: int = 160
     channels: tuple[int, ...] = (3, 32, 48, 64)
@@ -46,17 +47,6 @@ class SfamConfig:
         if name not in presets:
             raise ValueError(f"unknown SFAM preset {name!r}; choose one of {', '.join(presets)}")
         return presets[name]
-
-    def as_dict(self) -> dict[str, Any]:
-        values = asdict(self)
-        values["channels"] = list(self.channels)
-        return values
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> SfamConfig:
-        values = dict(values)
-        values["channels"] = tuple(values["channels"])
-        return cls(**values)
 
 
 def hard_sigmoid(x: Tensor) -> Tensor:
