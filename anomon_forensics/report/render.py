@@ -169,11 +169,9 @@ def write_curves(analysis: Analysis, target: Path) -> None:
     np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
 
 
-def _strip_positions(incident: Incident, scored: np.ndarray | None = None) -> list[int]:
+def _strip_positions(incident: Incident) -> list[int]:
     """Up to :data:`STRIP_FRAMES` frames spread across an incident."""
     span = np.arange(incident.start_index, incident.end_index + 1)
-    if scored is not None:
-        span = span[scored[span]] if scored[span].any() else span
     picks = np.unique(np.linspace(0, span.size - 1, min(STRIP_FRAMES, span.size)).round())
     return [int(span[int(i)]) for i in picks]
 
