@@ -209,6 +209,11 @@ train_app = typer.Typer(help="Train a monitor on nominal drives.", no_args_is_he
 app.add_typer(train_app, name="train")
 
 DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
+FalseAlarmRate = Annotated[
+    float,
+    typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
+]
+WindowSize = Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")]
 
 
 def _check_device(device: str) -> None:
@@ -233,11 +238,8 @@ def train_cfam_command(
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
-    false_alarm_rate: Annotated[
-        float,
-        typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
-    ] = 0.01,
-    window: Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")] = 10,
+    false_alarm_rate: FalseAlarmRate = 0.01,
+    window: WindowSize = 10,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -305,13 +307,16 @@ def train_sfam_command(
     sequences_per_epoch: Annotated[
         int, typer.Option("--sequences-per-epoch", help="Random sequences per epoch (0: all).")
     ] = 0,
+    ranking: Annotated[
+        float,
+        typer.Option(
+            "--ranking", help="Weight of the hinge ranking the recorded command first (0: off)."
+        ),
+    ] = 1.0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
-    false_alarm_rate: Annotated[
-        float,
-        typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
-    ] = 0.01,
-    window: Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")] = 10,
+    false_alarm_rate: FalseAlarmRate = 0.01,
+    window: WindowSize = 10,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -333,6 +338,7 @@ def train_sfam_command(
             stride=stride,
             copy_penalty=copy_penalty,
             sequences_per_epoch=sequences_per_epoch,
+            ranking=ranking,
             seed=seed,
             device=device,
             false_alarm_rate=false_alarm_rate,
@@ -359,6 +365,86 @@ def train_sfam_command(
         f"held-back DSSIM {quality['held_back_dssim']:.4f} vs copy-last-frame "
         f"{quality['held_back_copy_last_dssim']:.4f}, spread across candidates "
         f"{quality['held_back_dssim_spread']:.4f}"
+    )
+
+
+def _drive_options(
+    camera_topic: str | None,
+    steering_topic: str | None,
+    steering_field: str | None,
+    time_source: str,
+) -> dict[str, str | None]:
+    return {
+        "camera_topic": camera_topic,
+        "steering_topic": steering_topic,
+        "steering_field": steering_field,
+        "time_source": time_source,
+    }
+
+
+@train_app.command("regressor")
+def train_regressor_command(
+    logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
+    epochs: Annotated[int, typer.Option("--epochs")] = 5,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    false_alarm_rate: FalseAlarmRate = 0.01,
+    window: WindowSize = 10,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Train the steering-regressor baseline (CFAM's rival) for ``evaluate``."""
+    from .baselines.regressor import RegressorOptions, train_regressor
+
+    with _user_errors():
+        options = RegressorOptions(
+            epochs=epochs, seed=seed, false_alarm_rate=false_alarm_rate, window=window
+        )
+        payload = train_regressor(
+            logs,
+            out,
+            options,
+            **_drive_options(camera_topic, steering_topic, steering_field, time_source),
+        )
+    history = payload["provenance"]["history"]
+    typer.echo(
+        f"wrote {out}: steering regressor, threshold {payload['threshold']:.4f} "
+        f"(k={payload['window']['k']} of n={payload['window']['n']}), held-back median "
+        f"residual {history[-1]['val_median_deviation']:.3f} of the steering range"
+    )
+
+
+@train_app.command("motion")
+def train_motion_command(
+    logs: Annotated[list[Path], typer.Argument(help="Nominal drives to fit on.")],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
+    stride: Annotated[
+        int, typer.Option("--stride", help="Frames between the two images compared.")
+    ] = 4,
+    false_alarm_rate: FalseAlarmRate = 0.01,
+    window: WindowSize = 10,
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Fit the image-motion baseline (SFAM's rival) for ``evaluate``."""
+    from .baselines.motion import MotionOptions, train_motion
+
+    with _user_errors():
+        options = MotionOptions(stride=stride, false_alarm_rate=false_alarm_rate, window=window)
+        payload = train_motion(
+            logs,
+            out,
+            options,
+            **_drive_options(camera_topic, steering_topic, steering_field, time_source),
+        )
+    typer.echo(
+        f"wrote {out}: image-motion baseline u = {payload['slope']:.4f} * shift + "
+        f"{payload['intercept']:.4f}, threshold {payload['threshold']:.4f} "
+        f"(k={payload['window']['k']} of n={payload['window']['n']})"
     )
 
 
@@ -422,12 +508,7 @@ def analyze_command(
             window=_parse_window(window),
             cfam_threshold=cfam_threshold,
             sfam_threshold=sfam_threshold,
-            drive_options={
-                "camera_topic": camera_topic,
-                "steering_topic": steering_topic,
-                "steering_field": steering_field,
-                "time_source": time_source,
-            },
+            drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: typer.echo(line, err=as_json),
         )
@@ -436,6 +517,64 @@ def analyze_command(
         typer.echo(json.dumps(payload, indent=2))
     if fail_on == "incident" and any(s["verdict"] == "incident" for s in summaries):
         raise typer.Exit(1)
+
+
+@app.command("evaluate")
+def evaluate_command(
+    drives: Annotated[
+        list[Path], typer.Argument(help="Simulated drives, each with its .truth.json beside it.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Folder for the tables and ROC plots.")],
+    cfam_model: Annotated[Path | None, typer.Option("--cfam", help="CFAM model file.")] = None,
+    sfam_model: Annotated[Path | None, typer.Option("--sfam", help="SFAM model file.")] = None,
+    regressor_model: Annotated[
+        Path | None,
+        typer.Option("--regressor", help="Steering-regressor baseline (train regressor)."),
+    ] = None,
+    motion_model: Annotated[
+        Path | None, typer.Option("--motion", help="Image-motion baseline (train motion).")
+    ] = None,
+    device: DeviceOption = "cpu",
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Measure detection against the simulator's truth: frame AUROC, event recall, latency
+    and false alarms per hour, per monitor and scenario, next to the baselines."""
+    from .analysis import AnalyzeOptions
+    from .baselines.motion import MotionMonitor
+    from .baselines.regressor import RegressorMonitor
+    from .errors import UsageError
+    from .evaluation import evaluate_drives, write_evaluation
+    from .evaluation.run import Baseline
+    from .scoring.dssim import SfamMonitor
+    from .scoring.energy import CfamMonitor
+
+    with _user_errors():
+        _check_device(device)
+        if cfam_model is None and sfam_model is None:
+            raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
+        cfam = CfamMonitor.load(cfam_model, device) if cfam_model else None
+        sfam = SfamMonitor.load(sfam_model, device) if sfam_model else None
+        baselines: list[Baseline] = []
+        if regressor_model is not None:
+            baselines.append(RegressorMonitor.load(regressor_model))
+        if motion_model is not None:
+            baselines.append(MotionMonitor.load(motion_model))
+        options = AnalyzeOptions(
+            camera_topic=camera_topic,
+            steering_topic=steering_topic,
+            steering_field=steering_field,
+            time_source=time_source,
+        )
+        evaluation = evaluate_drives(
+            drives, cfam, sfam, baselines, options, echo=lambda line: typer.echo(line, err=True)
+        )
+        _warn([f"{path}: no .truth.json beside it; skipped" for path in evaluation.skipped])
+        table = write_evaluation(evaluation, out, " ".join(["anomon-forensics", *sys.argv[1:]]))
+    typer.echo(table, nl=False)
+    typer.echo(f"tables and ROC plots in {out}", err=True)
 
 
 @app.command("demo")

@@ -2,8 +2,9 @@
 
     python bench/cfam_quality.py [--epochs 8] [--model M] [--out bench/results]
 
-Simulates (once, into bench/_data/cfam/) four 120 s nominal training drives (seeds 100-103,
-with gusts of strength 1.0 instead of the default 0.6, for recoveries from further off the lane),
+Simulates (once, into bench/_data/cfam/) the shipped monitors' four 120 s nominal training
+drives (seeds 100-103, gusts of 4.5 m/s instead of the default 2.5, for recoveries from further
+off the lane),
 trains CFAM on them with the paper preset (or takes ``--model``), then scores unseen drives:
 two 120 s nominal drives (seeds 200-201) and six drives each of ``late-right`` and
 ``early-left`` (40 s, seeds 300-305). Prints, against the model's calibrated threshold:
@@ -29,13 +30,11 @@ from anomon_forensics import open_drive
 from anomon_forensics.detect import trigger
 from anomon_forensics.report.plots import curve_strip
 from anomon_forensics.scoring.energy import CfamMonitor
+from anomon_forensics.shipped import TRAINING_GUST_M_S, TRAINING_SECONDS, TRAINING_SEEDS
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 
 DATA = Path(__file__).parent / "_data" / "cfam"
-#: Training drives have stronger gusts than the default, so that the monitor has seen the
-#: controller recover from up to ~2.4 m off the lane centre.
-TRAIN_GUST = 1.0
 
 
 def drive(name: str, scenario: str, seed: int, seconds: float, gust: float | None = None) -> Path:
@@ -79,7 +78,10 @@ def main() -> None:
     if model_path is None:
         model_path = DATA / "cfam.pt"
         if not model_path.exists():
-            train = [drive(f"train{s}", "nominal", s, 120, TRAIN_GUST) for s in range(100, 104)]
+            train = [
+                drive(f"train{s}", "nominal", s, TRAINING_SECONDS, TRAINING_GUST_M_S)
+                for s in TRAINING_SEEDS
+            ]
             train_cfam(train, model_path, CfamTrainOptions(epochs=args.epochs))
     monitor = CfamMonitor.load(model_path)
     span = monitor.scale.span

@@ -5,7 +5,8 @@
 For the ``fast`` and ``paper`` presets with random weights: frames per second of DSSIM curves
 over 15 candidates by the exact fast path (shared recurrent state, split gate convolutions)
 and by the naive path (the whole model once per candidate) in the same run, and the ratio.
-Then the time of stage-1 training steps (batch 16), as seconds per 1,000 sequences.
+Then the time of stage-1 training steps (batch 16, with the ranking hinge's second pass), as
+seconds per 1,000 sequences.
 """
 
 from __future__ import annotations
@@ -17,15 +18,40 @@ import torch
 
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
 from anomon_forensics.scoring.dssim import DssimScorer, naive_dssim_curves
-from anomon_forensics.scoring.ssim import ssim
+from anomon_forensics.scoring.ssim import ssim, ssim_candidates
 
 
-def rate(run: object, frames: int, batch: int) -> float:
+def rate(run: object, frames: int, batch: int, rounds: int = 3) -> float:
+    """Frames per second of ``run`` (one batch per call): the best of ``rounds`` timings of
+    ``frames // batch`` calls, after a warm-up (the machine is shared: the best is the
+    least disturbed)."""
     run()  # warm-up
-    start = time.perf_counter()
-    for _ in range(max(1, frames // batch)):
-        run()
-    return max(1, frames // batch) * batch / (time.perf_counter() - start)
+    calls = max(1, frames // batch)
+    best = float("inf")
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(calls):
+            run()
+        best = min(best, time.perf_counter() - start)
+    return calls * batch / best
+
+
+@torch.inference_mode()
+def fast_path_parts(
+    scorer: DssimScorer, frames: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, n: int
+) -> str:
+    """Where the fast path's time goes: milliseconds per frame of each part."""
+    batch = frames.shape[0]
+    state = scorer.observe(frames, actions)
+    predicted = scorer.predictions(frames, actions)
+    parts = {
+        "observe": rate(lambda: scorer.observe(frames, actions), n, batch),
+        "last pass": rate(lambda: scorer._last_pass(state), n, batch),
+        "DSSIM": rate(lambda: ssim_candidates(predicted, target), n, batch),
+    }
+    return "       fast path per frame: " + ", ".join(
+        f"{k} {1000 / v:.2f} ms" for k, v in parts.items()
+    )
 
 
 def main() -> None:
@@ -57,6 +83,8 @@ def main() -> None:
             f"{preset:>5} ({config.width}x{config.height}): fast {fast:7.1f} frames/s, naive "
             f"{naive:7.1f} frames/s, fast/naive {fast / naive:5.1f}x"
         )
+        if preset == "fast":
+            print(fast_path_parts(scorer, frames, actions, target, args.frames))
         model.train()
         optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
         batch = torch.rand(16, 4, 3, config.height, config.width)
@@ -65,8 +93,12 @@ def main() -> None:
         steps = 6 if preset == "fast" else 2
         start = time.perf_counter()
         for _ in range(steps):
-            prediction, errors = model(batch, acts)
-            loss = 0.1 * mean_error(errors) - ssim(prediction, nxt) + 0.5 * ssim(prediction, last)
+            state, errors = model.observe(batch, acts[:, :4])
+            prediction = model.predict_frame(model.top_down(state, acts[:, 4])[0][0])
+            wrong = model.predict_frame(model.top_down(state, -acts[:, 4])[0][0])
+            match = ssim(prediction, nxt)
+            hinge = torch.relu(0.05 * (2 * acts[:, 4]).abs() - (match - ssim(wrong, nxt)))
+            loss = 0.1 * mean_error(errors) - match + 0.1 * ssim(prediction, last) + hinge
             optimiser.zero_grad()
             loss.mean().backward()
             optimiser.step()

@@ -10,6 +10,10 @@ sys.path.insert(0, str(FIXTURES))
 
 import make_fixtures  # noqa: E402
 
+#: Simulator settings for the short training drives of the tests: a strong crosswind and gusts,
+#: so that a few seconds of nominal driving already show a spread of steering commands.
+WINDY = {"disturbance": 2.0, "gust": 5.0}
+
 CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
 
 

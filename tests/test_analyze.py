@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import WINDY
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
@@ -22,7 +23,7 @@ def setup(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Tiny monitors trained on one short nominal drive, and drives to analyse."""
     root = tmp_path_factory.mktemp("analyze")
     nominal = root / "nominal.mcap"
-    simulate(nominal, SimConfig(seconds=14, seed=41, **SMALL))
+    simulate(nominal, SimConfig(seconds=14, seed=41, **SMALL, **WINDY))
     train_cfam(
         [nominal],
         root / "cfam.pt",

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import WINDY
 
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator, ImageTower
 from anomon_forensics.models.checkpoint import ModelFileError, load_model, save_model
@@ -99,7 +100,7 @@ def test_score_curves_takes_the_refined_minimum() -> None:
 @pytest.fixture(scope="module")
 def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("cfam") / "nominal.mcap"
-    simulate(path, SimConfig(seconds=16, width=64, height=48, seed=21))
+    simulate(path, SimConfig(seconds=16, width=64, height=48, seed=21, **WINDY))
     return path
 
 

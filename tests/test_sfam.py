@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import WINDY
 from pytorch_msssim import ssim as reference_ssim
 
 from anomon_forensics.models.checkpoint import load_model
@@ -95,12 +96,20 @@ def test_fast_dssim_curves_equal_the_naive_path(preset: str, scale: float) -> No
         atol=1e-4,
         rtol=0,
     )
+    # The split observed steps reach the model's own recurrent state.
+    with torch.no_grad():
+        reference, _ = model.observe(frames, actions)
+    split = scorer.observe(frames, actions)
+    for mine, theirs in zip(
+        split.r + split.c + split.e, reference.r + reference.c + reference.e, strict=False
+    ):
+        torch.testing.assert_close(mine, theirs, atol=1e-4, rtol=0)
 
 
 @pytest.fixture(scope="module")
 def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("sfam") / "nominal.mcap"
-    simulate(path, SimConfig(seconds=12, width=48, height=36, seed=31))
+    simulate(path, SimConfig(seconds=12, width=48, height=36, seed=31, **WINDY))
     return path
 
 
@@ -161,3 +170,24 @@ def test_train_writes_a_loadable_model(nominal_drive: Path, tmp_path: Path) -> N
     assert curves.shape == (2, 15)
     assert scores.deviation.shape == (2,)  # type: ignore[attr-defined]
     assert monitor.predict(history, np.zeros((2, 5))).shape == (2, 16, 24, 3)
+
+
+def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(
+    nominal_drive: Path,
+) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    options = SfamTrainOptions(preset="small", batch_size=8, quiet=True, ranking=1.0)
+    trainer = SfamTrainer(frames, options)
+    losses = trainer.stage1_step(trainer.train_ends[:8])
+    assert set(losses) == {"loss", "rank"}
+    assert losses["rank"] >= 0.0
+    plain = SfamTrainer(frames, SfamTrainOptions(preset="small", quiet=True, ranking=0.0))
+    assert set(plain.stage1_step(plain.train_ends[:8])) == {"loss"}
+    # use_best restores the weights of the epoch with the lowest held-back deviation.
+    trainer.best = {
+        "score": 0.0,
+        "epoch": 1,
+        "model": {k: torch.zeros_like(v) for k, v in trainer.model.state_dict().items()},
+    }
+    trainer.use_best()
+    assert all(float(v.abs().sum()) == 0.0 for v in trainer.model.state_dict().values())

@@ -209,3 +209,17 @@ def test_two_faults_in_one_drive(tmp_path: Path) -> None:
     differs = np.abs(f["recorded"] - f["executed"]) > 1e-9
     assert not differs[~stuck].any()
     assert differs[stuck].mean() > 0.8
+
+
+def test_crosswind_moves_the_vehicle_sideways_without_turning_it() -> None:
+    from anomon_forensics.simulate.vehicle import VehicleConfig, VehicleState, step
+
+    config = VehicleConfig()
+    pushed = VehicleState(x=0.0, y=0.0, yaw=0.0, speed=8.0)
+    calm = VehicleState(x=0.0, y=0.0, yaw=0.0, speed=8.0)
+    for _ in range(100):  # 0.5 s, wheels straight
+        step(pushed, 0.0, 0.005, config, push_m_s=2.0)
+        step(calm, 0.0, 0.005, config)
+    assert pushed.yaw == calm.yaw == 0.0  # the wheels, and so the heading, do what was commanded
+    assert pushed.y == pytest.approx(1.0)  # 2 m/s to the left for 0.5 s
+    assert pushed.x == pytest.approx(calm.x)

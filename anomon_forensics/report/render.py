@@ -8,7 +8,6 @@ complete, so an interrupted run never leaves a half report that looks whole.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from anomon_forensics import __version__
 from anomon_forensics.analysis import HISTORY, Analysis, Incident
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
+from anomon_forensics.folders import replace_folder, staging_for
 from anomon_forensics.models.checkpoint import file_sha256
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.train.data import path_sha256
@@ -277,10 +277,9 @@ def write_report(
     if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
         raise UsageError(f"{out} is a folder that is not a report; choose an empty or new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
+    staging = staging_for(out)
     figures = staging / "figures"
-    figures.mkdir(parents=True)
+    figures.mkdir()
     try:
         summary = build_summary(analysis, models, command)
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -294,7 +293,7 @@ def write_report(
             summary=summary, incident_figures=incident_figures, quality_rows=quality_rows
         )
         (staging / "index.html").write_text(html)
-        _replace(staging, out)
+        replace_folder(staging, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return summary
@@ -318,14 +317,3 @@ def _quality_rows(quality: dict[str, Any]) -> Sequence[tuple[str, Any]]:
     )
     rows.append(("gaps", f"{len(gaps)}" + (f" ({text})" if gaps else "")))
     return rows
-
-
-def _replace(staging: Path, out: Path) -> None:
-    """Move the finished report into place, replacing an earlier report at the same path."""
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-        staging.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        staging.rename(out)

@@ -5,7 +5,11 @@ so it is computed once per frame; only the last, top-down-only pass is replicate
 every ConvLSTM gate convolution over ``[E_l, down, R_l]`` is split by linearity into the part
 over ``E_l`` and ``R_l`` (shared, once per frame) and the part over ``down`` (per candidate);
 at the top layer ``down`` is the tiled command, whose convolution is ``u`` times a map
-computed once per model.
+computed once per model. The observed steps use the same split: the part over the upsampled
+upper layer is computed at the upper layer's resolution, and the first step, whose ``E``,
+``R`` and cells are zero, needs only that part. The hard sigmoid's ``0.2 x + 0.5`` is folded
+into the gate weights, so each gate costs one clamp; the real next frame's SSIM statistics
+are filtered once per frame, not once per candidate.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from torch import Tensor, nn
 
 from anomon_forensics.models.sfam import PredNet, PredNetState
 
-from .ssim import dssim
+from .ssim import dssim, ssim_candidates
 
 
 def _phase_kernels(weight: Tensor) -> Tensor:
@@ -49,17 +53,19 @@ def conv_of_upsampled(x: Tensor, phases: Tensor) -> Tensor:
     """
     batch, _, h, w = x.shape
     out = x.new_empty(batch, phases.shape[1], 2 * h, 2 * w)
-    # Padding (left, right, top, bottom) so each phase's 2x2 window covers its offsets.
-    pads = ((1, 0, 1, 0), (0, 1, 1, 0), (1, 0, 0, 1), (0, 1, 0, 1))
-    for phase, (pad, kernel) in enumerate(zip(pads, phases, strict=True)):
-        a, b = divmod(phase, 2)
-        out[:, :, a::2, b::2] = F.conv2d(F.pad(x, pad), kernel)
+    padded = F.pad(x, (1, 1, 1, 1))  # once; each phase reads the 2x2 windows it needs
+    for phase, kernel in enumerate(phases):
+        a, b = divmod(phase, 2)  # phase a sees input rows (-1, 0) when 0, (0, +1) when 1
+        window = padded[:, :, a : a + h + 1, b : b + w + 1]
+        out[:, :, a::2, b::2] = F.conv2d(window, kernel)
     return out
 
 
 @dataclass
 class _SplitConv:
-    """A gate convolution split by input channels into shared and per-candidate parts."""
+    """A gate convolution split by input channels into shared and per-candidate parts, with
+    the input, forget and output gates' hard sigmoid ``0.2 x + 0.5`` folded in (those gates
+    then need only a clamp to [0, 1])."""
 
     shared_weight: Tensor  # over [E_l, R_l]
     down_weight: Tensor  # over up(R_{l+1}) or the tiled command
@@ -69,6 +75,9 @@ class _SplitConv:
 
 class DssimScorer:
     """DSSIM curves of one PredNet over a grid of normalised commands ``(M,)``."""
+
+    #: Frames scored together (8 was fastest per frame on a 2-core CPU for the fast preset).
+    CHUNK = 8
 
     def __init__(self, model: PredNet, grid: Tensor) -> None:
         self.model = model.eval()
@@ -80,10 +89,16 @@ class DssimScorer:
         for layer, conv in enumerate(convs):
             e_channels = 2 * config.channels[layer]
             td = model.td_channels[layer]
-            w = conv.weight
+            units = config.channels[layer]
+            # Gates are chunked i, f, o, g: scale the first three by 0.2 and shift them by 0.5.
+            scale = torch.ones(4 * units, dtype=weight.dtype, device=weight.device)
+            scale[: 3 * units] = 0.2
+            shift = torch.zeros_like(scale)
+            shift[: 3 * units] = 0.5
+            w = conv.weight.detach() * scale[:, None, None, None]
             shared = torch.cat([w[:, :e_channels], w[:, e_channels + td :]], dim=1)
-            bias = conv.bias
-            assert bias is not None
+            assert conv.bias is not None
+            bias = conv.bias.detach() * scale + shift
             down = w[:, e_channels : e_channels + td]
             phases = _phase_kernels(down) if layer + 1 < config.layers else None
             self.splits.append(_SplitConv(shared, down, bias, phases))
@@ -95,13 +110,56 @@ class DssimScorer:
             # makes it a map, not a constant).
             self.command_map = F.conv2d(ones, self.splits[top].down_weight, padding=1)[0]
 
+    @staticmethod
+    def _lstm_update(gates: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`PredNet.lstm_update` on pre-activations with the hard sigmoid folded in;
+        ``gates`` is overwritten."""
+        units = gates.shape[-3] // 4
+        gates[..., : 3 * units, :, :].clamp_(0.0, 1.0)
+        i, f, o, g = gates.chunk(4, dim=-3)
+        c_new = torch.addcmul(f * c, i, torch.tanh(g))
+        return o * torch.tanh(c_new), c_new
+
     @torch.inference_mode()
     def predictions(self, frames: Tensor, actions: Tensor) -> Tensor:
         """``frames: (B, 4, 3, H, W)``, ``actions: (B, 4)`` -> predicted next frames under every
         candidate, ``(B, M, 3, H, W)``."""
+        return self._last_pass(self.observe(frames, actions))
+
+    def _down_part(self, layer: int, upper: Tensor | None, u: Tensor | None) -> Tensor:
+        """The gate pre-activations' part over ``down`` plus the bias: ``u (B,)`` times the
+        command map at the top, else the convolution over ``up(upper)``."""
+        split = self.splits[layer]
+        if upper is None:
+            assert u is not None
+            part = u.reshape(-1, 1, 1, 1) * self.command_map
+        else:
+            assert split.down_phases is not None
+            part = conv_of_upsampled(upper, split.down_phases)
+        return part + split.bias[:, None, None]
+
+    def observe(self, frames: Tensor, actions: Tensor) -> PredNetState:
+        """:meth:`PredNet.observe` (the same numbers) through the split convolutions."""
         model = self.model
-        state, _ = model.observe(frames, actions)
-        return self._last_pass(state)
+        count = model.config.layers
+        state: PredNetState | None = None
+        for step in range(frames.shape[1]):
+            r_new: list[Tensor] = [torch.empty(0)] * count
+            c_new: list[Tensor] = [torch.empty(0)] * count
+            for layer in reversed(range(count)):
+                upper = r_new[layer + 1] if layer + 1 < count else None
+                gates = self._down_part(layer, upper, actions[:, step])
+                if state is None:  # zero E, R and cells: only the part over down remains
+                    cell = gates.new_zeros(())
+                else:
+                    inputs = torch.cat([state.e[layer], state.r[layer]], dim=1)
+                    gates = gates + F.conv2d(inputs, self.splits[layer].shared_weight, padding=1)
+                    cell = state.c[layer]
+                r_new[layer], c_new[layer] = self._lstm_update(gates, cell)
+            errors, _ = model.bottom_up(r_new, frames[:, step])
+            state = PredNetState(r=r_new, c=c_new, e=errors)
+        assert state is not None
+        return state
 
     def _last_pass(self, state: PredNetState) -> Tensor:
         model = self.model
@@ -123,19 +181,24 @@ class DssimScorer:
                     0, (batch, count)
                 )
             gates = per_candidate + shared[:, None]  # (B, M, 4R, h, w)
-            r, _ = model.lstm_update(layer, gates, state.c[layer][:, None])
+            r, _ = self._lstm_update(gates, state.c[layer][:, None])
             r_down = r.flatten(0, 1)  # (B * M, R, h, w)
         assert r_down is not None
         return model.predict_frame(r_down).unflatten(0, (batch, count))
 
     def curves(self, frames: Tensor, actions: Tensor, target: Tensor) -> Tensor:
-        """DSSIM ``(B, M)`` of every candidate's prediction against ``target: (B, 3, H, W)``."""
-        predicted = self.predictions(frames, actions)
-        batch, count = predicted.shape[:2]
-        with torch.inference_mode():
-            expanded = target[:, None].expand_as(predicted)
-            values = dssim(predicted.flatten(0, 1), expanded.flatten(0, 1))
-        return values.reshape(batch, count)
+        """DSSIM ``(B, M)`` of every candidate's prediction against ``target: (B, 3, H, W)``.
+
+        On a CPU frames go through in chunks of :attr:`CHUNK`: the per-candidate tensors of a
+        larger batch outgrow the caches, and the whole pass gets slower per frame."""
+        chunk = self.CHUNK if frames.device.type == "cpu" else max(1, frames.shape[0])
+        out = []
+        for start in range(0, frames.shape[0], chunk):
+            part = slice(start, start + chunk)
+            predicted = self.predictions(frames[part], actions[part])
+            with torch.inference_mode():
+                out.append((1 - ssim_candidates(predicted, target[part])) / 2)
+        return torch.cat(out) if out else frames.new_zeros(0, self.grid.numel())
 
 
 @torch.inference_mode()

@@ -77,11 +77,12 @@ class SimConfig:
     jpeg_quality: int = 90
     #: Camera topic name (default /camera/image/compressed, or /camera/image_raw with raw).
     camera_topic: str | None = None
-    #: Amplitude (command units) of the slowly varying disturbance on the wheels (crosswind,
-    #: road camber) that nominal driving corrects; it is environmental, not a fault.
-    disturbance: float = 0.08
-    #: Peak strength of the occasional gusts, command units (0 turns them off).
-    gust: float = 0.6
+    #: Amplitude (m/s of sideways drift) of the slowly varying crosswind that nominal driving
+    #: corrects; it is environmental, not a fault. It moves the vehicle, never its wheels, so
+    #: the vehicle still does what its commands say.
+    disturbance: float = 0.3
+    #: Peak sideways speed of the occasional gusts, m/s (0 turns them off).
+    gust: float = 2.5
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -327,7 +328,7 @@ def _run(
         t, _, kind = heapq.heappop(events)
         while now < t:
             dt = min(physics_dt, t - now)
-            step(state, executed + disturbance(now), dt, vehicle, grip=faults.grip_at(now))
+            step(state, executed, dt, vehicle, faults.grip_at(now), disturbance(now))
             now += dt
         s_now, lateral = road.project(state.x, state.y, state.s_hint)
         faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)

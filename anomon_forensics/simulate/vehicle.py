@@ -32,20 +32,26 @@ class VehicleState:
 
 
 def step(
-    state: VehicleState, command: float, dt: float, config: VehicleConfig, grip: float = 1.0
+    state: VehicleState,
+    command: float,
+    dt: float,
+    config: VehicleConfig,
+    grip: float = 1.0,
+    push_m_s: float = 0.0,
 ) -> None:
     """Advance ``state`` by ``dt`` seconds under a steering command in [-1, 1].
 
     The wheels slew toward the commanded angle at most ``steering_rate_rad_s``; ``grip`` below
-    1 makes the vehicle turn less than its wheels say (a slippery road).
+    1 makes the vehicle turn less than its wheels say (a slippery road); ``push_m_s`` moves it
+    sideways (to its left when positive) without turning it, as a crosswind does.
     """
     target = max(-1.0, min(1.0, command)) * config.max_wheel_angle_rad
     max_change = config.steering_rate_rad_s * dt
     state.wheel_angle += max(-max_change, min(max_change, target - state.wheel_angle))
     state.speed += config.speed_gain * (config.speed_m_s - state.speed) * dt
     yaw_rate = state.speed * math.tan(state.wheel_angle) * grip / config.wheelbase_m
-    state.x += state.speed * math.cos(state.yaw) * dt
-    state.y += state.speed * math.sin(state.yaw) * dt
+    state.x += (state.speed * math.cos(state.yaw) - push_m_s * math.sin(state.yaw)) * dt
+    state.y += (state.speed * math.sin(state.yaw) + push_m_s * math.cos(state.yaw)) * dt
     state.yaw += yaw_rate * dt
     state.s_hint += state.speed * dt
 

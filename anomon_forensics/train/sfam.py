@@ -6,6 +6,11 @@ normalised critic with 15 steering classes + "generated" (the semi-supervised K 
 Salimans et al. 2016); the predictor minimises a weighted sum, with weights drawn in [0, 1] at
 every step, of the real/fake cross entropy, the action cross entropy and KL(U || p(s | G)) on
 the 15-class softmax (Lee et al. 2018), plus the stage-1 loss that anchors it to the frames.
+
+One addition makes the predictor follow the command, which is what the monitor reads (an
+argmin over candidates): a ranking hinge asks the prediction under the recorded ``u_{t+1}`` to
+match the real next frame better than the prediction under a random command, by a margin that
+grows with their distance.
 """
 
 from __future__ import annotations
@@ -56,6 +61,10 @@ class SfamTrainOptions:
     copy_penalty: float = 0.5
     #: Train on this many randomly drawn sequences per epoch (0: all of them).
     sequences_per_epoch: int = 0
+    #: Weight of the ranking hinge on a random command (0: the paper's stage-1 loss only).
+    ranking: float = 1.0
+    #: SSIM margin per unit of normalised command distance in the ranking hinge.
+    ranking_margin: float = 0.05
     quiet: bool = False
 
 
@@ -91,6 +100,7 @@ class SfamTrainer:
             raise UsageError("too few 5-frame sequences without gaps to train SFAM on")
         self.epoch = 0
         self.history: list[dict[str, float]] = []
+        self.best: dict[str, Any] | None = None  # the epoch with the best held-back deviation
 
     def batch(self, ends: npt.NDArray[np.int64]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``frames (B, 4, 3, H, W)``, ``actions (B, 5)`` normalised, next and last frame."""
@@ -102,23 +112,36 @@ class SfamTrainer:
         actions = self.scale.normalise(steering).to(self.device)
         return images[:, :HISTORY], actions, images[:, HISTORY], images[:, HISTORY - 1]
 
+    def uniform(self, *shape: int) -> Tensor:
+        """Normalised commands drawn uniformly over [-1, 1]."""
+        return (torch.rand(*shape, generator=self.rng) * 2 - 1).to(self.device)
+
     def prediction_loss(
         self, frames: Tensor, actions: Tensor, target: Tensor, last: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        prediction, errors = self.model(frames, actions)
-        loss = (
-            0.1 * mean_error(errors)
-            - ssim(prediction, target)
-            + self.options.copy_penalty * ssim(prediction, last)
-        )
-        return loss.mean(), prediction
+    ) -> tuple[Tensor, Tensor, dict[str, float]]:
+        """The stage-1 loss (and the ranking hinge), the prediction ``(B, 3, H, W)``, parts."""
+        state, errors = self.model.observe(frames, actions[:, :HISTORY])
+        r, _ = self.model.top_down(state, actions[:, HISTORY])
+        prediction = self.model.predict_frame(r[0])
+        match = ssim(prediction, target)
+        loss = 0.1 * mean_error(errors) - match + self.options.copy_penalty * ssim(prediction, last)
+        parts = {}
+        if self.options.ranking > 0:
+            wrong = self.uniform(actions.shape[0])
+            r_wrong, _ = self.model.top_down(state, wrong)
+            wrong_match = ssim(self.model.predict_frame(r_wrong[0]), target)
+            margin = self.options.ranking_margin * (wrong - actions[:, HISTORY]).abs()
+            hinge = torch.relu(margin - (match - wrong_match))
+            loss = loss + self.options.ranking * hinge
+            parts["rank"] = float(hinge.detach().mean())
+        return loss.mean(), prediction, parts
 
     def stage1_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
-        loss, _ = self.prediction_loss(*self.batch(ends))
+        loss, _, parts = self.prediction_loss(*self.batch(ends))
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
-        return {"loss": float(loss.detach())}
+        return {"loss": float(loss.detach()), **parts}
 
     def classes(self, actions: Tensor) -> Tensor:
         """Steering class (0..K-1) of each normalised command ``(B,)``."""
@@ -129,7 +152,7 @@ class SfamTrainer:
         frames, actions, target, last = self.batch(ends)
         labels = self.classes(actions[:, HISTORY])
         fake_class = torch.full_like(labels, self.options.grid_size)
-        loss_pred, prediction = self.prediction_loss(frames, actions, target, last)
+        loss_pred, prediction, parts = self.prediction_loss(frames, actions, target, last)
         # The critic: real next frames into their steering class, predictions into "fake".
         logits_real = self.critic(target)
         logits_fake = self.critic(prediction.detach())
@@ -152,7 +175,7 @@ class SfamTrainer:
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
-        return {"loss": float(loss_pred.detach()), "critic": float(loss_critic.detach())}
+        return {"loss": float(loss_pred.detach()), "critic": float(loss_critic.detach()), **parts}
 
     def run_epoch(self, progress: TrainingProgress, adversarial: bool) -> dict[str, float]:
         self.model.train()
@@ -175,7 +198,19 @@ class SfamTrainer:
         summary.update(self.validate())
         summary["stage"] = 2.0 if adversarial else 1.0
         self.history.append(summary)
+        score = summary["val_median_deviation"]
+        if self.best is None or score < self.best["score"]:
+            self.best = {
+                "score": score,
+                "epoch": self.epoch,
+                "model": {k: v.clone() for k, v in self.model.state_dict().items()},
+            }
         return summary
+
+    def use_best(self) -> None:
+        """Keep the predictor of the epoch with the lowest held-back median deviation."""
+        if self.best is not None:
+            self.model.load_state_dict(self.best["model"])
 
     def batches_per_epoch(self) -> int:
         count = self.train_ends.size
@@ -221,6 +256,7 @@ class SfamTrainer:
             "val_copy_last_dssim": float(held["copy_last"].mean()),
             "val_dssim_spread": float(spread.mean()),
             "val_median_deviation": float(np.median(scores.deviation)) / self.scale.span,
+            "val_p95_deviation": float(np.quantile(scores.deviation, 0.95)) / self.scale.span,
         }
 
     def state(self) -> dict[str, Any]:
@@ -232,6 +268,7 @@ class SfamTrainer:
             "epoch": self.epoch,
             "history": self.history,
             "rng": self.rng.get_state(),
+            "best": self.best,
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -242,6 +279,7 @@ class SfamTrainer:
         self.epoch = int(state["epoch"])
         self.history = list(state["history"])
         self.rng.set_state(state["rng"])
+        self.best = state.get("best")
 
 
 def train_sfam(
@@ -267,6 +305,7 @@ def train_sfam(
             summary = trainer.run_epoch(bar, adversarial=trainer.epoch >= options.epochs)
             bar.epoch(trainer.epoch, summary)
             torch.save({**trainer.state(), "fingerprint": expected}, resume)
+    trainer.use_best()
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
@@ -285,6 +324,7 @@ def train_sfam(
         provenance={
             "training_sequences": int(trainer.train_ends.size),
             "held_back_sequences": int(trainer.val_ends.size),
+            "best_epoch": trainer.best["epoch"] if trainer.best else trainer.epoch,
         },
         quality={
             "held_back_dssim": float(held["predicted"].mean()),

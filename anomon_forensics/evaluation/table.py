@@ -1,0 +1,261 @@
+"""The evaluation's figures per monitor and scenario, as markdown, CSV, JSON and ROC plots.
+
+Frame-level ROC: the frames inside the fault windows of a scenario against every scored
+frame of the nominal drives. An event (one fault window) is detected when the monitor's
+trigger fires inside it or within ``GRACE_S`` after it; latency runs from the fault's onset
+to the first such frame. False alarms: separate trigger onsets on nominal drives, per hour.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from anomon_forensics.folders import replace_folder, staging_for
+from anomon_forensics.simulate.scenarios import SCENARIOS
+
+from .metrics import alarm_onsets, event_outcome, roc_auc, roc_curve
+from .run import EvaluationSet
+
+GRACE_S = 0.5
+LABELS = {
+    "cfam": "CFAM",
+    "sfam": "SFAM",
+    "regressor": "steering regressor",
+    "motion": "image motion",
+}
+
+
+@dataclass(frozen=True)
+class DetectionRow:
+    monitor: str
+    scenario: str
+    fault_class: str
+    #: Whether the scenario's fault class is this monitor's (or its baseline's) to catch.
+    expected: bool
+    windows: int
+    detected: int
+    recall: float
+    median_latency_s: float
+    frame_auroc: float
+
+
+@dataclass(frozen=True)
+class NominalRow:
+    monitor: str
+    drives: int
+    hours: float
+    frames: int
+    frames_over_threshold: float
+    false_alarms: int
+    false_alarms_per_hour: float
+
+
+#: Which monitor's scenarios each baseline is measured on.
+RIVAL_OF = {"regressor": "cfam", "motion": "sfam"}
+
+
+def _expected(monitor: str, scenario: str) -> bool:
+    return RIVAL_OF.get(monitor, monitor) in SCENARIOS.get(scenario, ("", ()))[1]
+
+
+def fault_kinds(evaluation: EvaluationSet) -> list[str]:
+    kinds = {f["kind"] for d in evaluation.drives for f in d.faults}
+    order = list(SCENARIOS)
+    return sorted(kinds, key=lambda k: (order.index(k) if k in order else len(order), k))
+
+
+def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
+    grace_ns = int(GRACE_S * 1e9)
+    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
+    rows = []
+    for monitor in evaluation.monitors:
+        negative = np.concatenate([d.scores[monitor].deviation for d in nominal] or [np.zeros(0)])
+        negative = negative[np.isfinite(negative)]
+        for kind in fault_kinds(evaluation):
+            positive, outcomes, fault_class = [], [], ""
+            for drive in evaluation.drives:
+                scores = drive.scores[monitor]
+                for fault in (f for f in drive.faults if f["kind"] == kind):
+                    fault_class = str(fault.get("fault_class", ""))
+                    window = scores.deviation[drive.in_window(fault)]
+                    positive.append(window[np.isfinite(window)])
+                    outcomes.append(
+                        event_outcome(
+                            scores.trigger,
+                            drive.stamp_ns,
+                            int(fault["start_ns"]),
+                            int(fault["end_ns"]),
+                            grace_ns,
+                        )
+                    )
+            detected = [o for o in outcomes if o.detected]
+            rows.append(
+                DetectionRow(
+                    monitor=monitor,
+                    scenario=kind,
+                    fault_class=fault_class,
+                    expected=_expected(monitor, kind),
+                    windows=len(outcomes),
+                    detected=len(detected),
+                    recall=len(detected) / len(outcomes) if outcomes else float("nan"),
+                    median_latency_s=(
+                        float(np.median([o.latency_s for o in detected]))
+                        if detected
+                        else float("nan")
+                    ),
+                    frame_auroc=roc_auc(np.concatenate(positive), negative),
+                )
+            )
+    return rows
+
+
+def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
+    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
+    hours = sum(d.seconds for d in nominal) / 3600
+    rows = []
+    for monitor in evaluation.monitors:
+        scores = [d.scores[monitor] for d in nominal]
+        scored = [s.deviation[np.isfinite(s.deviation)] for s in scores]
+        frames = int(sum(v.size for v in scored))
+        over = sum(int((v > s.threshold).sum()) for v, s in zip(scored, scores, strict=True))
+        alarms = sum(alarm_onsets(s.trigger) for s in scores)
+        rows.append(
+            NominalRow(
+                monitor=monitor,
+                drives=len(nominal),
+                hours=hours,
+                frames=frames,
+                frames_over_threshold=over / frames if frames else float("nan"),
+                false_alarms=alarms,
+                false_alarms_per_hour=alarms / hours if hours else float("nan"),
+            )
+        )
+    return rows
+
+
+def _number(value: float, digits: int = 3) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
+    """The tables as markdown: detection per monitor and scenario, then nominal driving."""
+    lines = [
+        "| monitor | scenario | class | own class | detected | recall | median latency (s) "
+        "| frame AUROC |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in detections:
+        lines.append(
+            f"| {LABELS.get(row.monitor, row.monitor)} | {row.scenario} | {row.fault_class} "
+            f"| {'yes' if row.expected else ''} | {row.detected}/{row.windows} "
+            f"| {_number(row.recall, 2)} | {_number(row.median_latency_s, 2)} "
+            f"| {_number(row.frame_auroc)} |"
+        )
+    lines += [
+        "",
+        "| monitor | nominal drives | hours | frames over threshold | false alarms "
+        "| false alarms per hour |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in nominal:
+        lines.append(
+            f"| {LABELS.get(n.monitor, n.monitor)} | {n.drives} | {n.hours:.2f} "
+            f"| {_number(100 * n.frames_over_threshold, 2)} % | {n.false_alarms} "
+            f"| {_number(n.false_alarms_per_hour, 1)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def roc_figure(evaluation: EvaluationSet) -> Any:
+    """One panel per fault scenario, one ROC curve per monitor."""
+    kinds = fault_kinds(evaluation)
+    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
+    columns = min(4, max(1, len(kinds)))
+    rows = max(1, int(np.ceil(len(kinds) / columns)))
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(3.2 * columns, 3.1 * rows), squeeze=False, sharex=True
+    )
+    for ax, kind in zip(axes.flat, kinds, strict=False):
+        for monitor in evaluation.monitors:
+            negative = np.concatenate(
+                [d.scores[monitor].deviation for d in nominal] or [np.zeros(0)]
+            )
+            positive = np.concatenate(
+                [
+                    d.scores[monitor].deviation[d.in_window(f)]
+                    for d in evaluation.drives
+                    for f in d.faults
+                    if f["kind"] == kind
+                ]
+            )
+            negative, positive = negative[np.isfinite(negative)], positive[np.isfinite(positive)]
+            if positive.size == 0 or negative.size == 0:
+                continue
+            fpr, tpr = roc_curve(positive, negative)
+            auc = roc_auc(positive, negative)
+            ax.plot(fpr, tpr, label=f"{LABELS.get(monitor, monitor)} {auc:.2f}")
+        ax.plot([0, 1], [0, 1], color="0.8", linewidth=0.8)
+        ax.set_title(kind, fontsize=10)
+        ax.set_xlabel("false-positive rate (nominal frames)", fontsize=8)
+        ax.set_ylabel("true-positive rate (fault frames)", fontsize=8)
+        ax.legend(fontsize=7, loc="lower right")
+    for ax in list(axes.flat)[len(kinds) :]:
+        ax.axis("off")
+    figure.tight_layout()
+    return figure
+
+
+def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
+    """Write ``evaluation.md``, ``detection.csv``, ``nominal.csv``, ``evaluation.json`` and
+    ``roc.png`` into ``out`` (replaced whole, atomically); return the markdown."""
+    detections, nominal = detection_rows(evaluation), nominal_rows(evaluation)
+    text = markdown(detections, nominal)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        from anomon_forensics.errors import UsageError
+
+        raise UsageError(f"{out} exists and is not a folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = staging_for(out)
+    try:
+        header = f"# Evaluation\n\n`{command}`\n\n{len(evaluation.drives)} drives.\n\n"
+        (staging / "evaluation.md").write_text(header + text)
+        tables: list[tuple[str, type, list[Any]]] = [
+            ("detection.csv", DetectionRow, detections),
+            ("nominal.csv", NominalRow, nominal),
+        ]
+        for name, row_type, rows in tables:
+            with (staging / name).open("w", newline="") as stream:
+                writer = csv.DictWriter(stream, fieldnames=[f.name for f in fields(row_type)])
+                writer.writeheader()
+                writer.writerows(asdict(r) for r in rows)
+        record = {
+            "command": command,
+            "grace_s": GRACE_S,
+            "drives": [
+                {"path": str(d.path), "scenario": d.scenario, "seconds": round(d.seconds, 3)}
+                for d in evaluation.drives
+            ],
+            "skipped": evaluation.skipped,
+            "detection": [asdict(r) for r in detections],
+            "nominal": [asdict(r) for r in nominal],
+        }
+        (staging / "evaluation.json").write_text(json.dumps(record, indent=2) + "\n")
+        figure = roc_figure(evaluation)
+        figure.savefig(staging / "roc.png", dpi=100)
+        plt.close(figure)
+        replace_folder(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return text

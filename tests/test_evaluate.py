@@ -1,0 +1,208 @@
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import WINDY
+from typer.testing import CliRunner
+
+from anomon_forensics.baselines.motion import horizontal_shifts
+from anomon_forensics.baselines.regressor import (
+    SIZE,
+    RegressorMonitor,
+    RegressorOptions,
+    SteeringRegressor,
+    train_regressor,
+)
+from anomon_forensics.cli import app
+from anomon_forensics.evaluation.metrics import alarm_onsets, event_outcome, roc_auc, roc_curve
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
+from anomon_forensics.train.data import load_frames
+from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
+
+runner = CliRunner()
+SMALL = {"width": 64, "height": 48}
+
+
+def test_auroc_is_the_share_of_positive_negative_pairs_ranked_right() -> None:
+    rng = np.random.default_rng(0)
+    positive = rng.integers(0, 8, 40).astype(float)  # many ties
+    negative = rng.integers(0, 6, 55).astype(float)
+    pairs = positive[:, None] - negative[None, :]
+    naive = ((pairs > 0).sum() + 0.5 * (pairs == 0).sum()) / pairs.size
+    assert roc_auc(positive, negative) == pytest.approx(naive, abs=1e-12)
+    assert roc_auc(np.array([2.0, 3.0]), np.array([0.0, 1.0])) == 1.0
+    assert roc_auc(np.ones(3), np.ones(4)) == 0.5
+    assert np.isnan(roc_auc(np.zeros(0), np.ones(4)))
+
+
+def test_roc_curve_runs_corner_to_corner_and_its_area_is_the_auroc() -> None:
+    rng = np.random.default_rng(1)
+    positive, negative = rng.normal(1.0, 1.0, 300), rng.normal(0.0, 1.0, 400)
+    fpr, tpr = roc_curve(positive, negative)
+    assert (fpr[0], tpr[0], fpr[-1], tpr[-1]) == (0.0, 0.0, 1.0, 1.0)
+    assert (np.diff(fpr) >= 0).all()
+    assert (np.diff(tpr) >= 0).all()
+    area = float(np.sum(np.diff(fpr) * (tpr[1:] + tpr[:-1]) / 2))
+    assert area == pytest.approx(roc_auc(positive, negative), abs=1e-9)
+
+
+def test_an_event_counts_only_for_an_alarm_raised_inside_it_or_just_after() -> None:
+    stamps = np.arange(20, dtype=np.int64) * 100_000_000  # 10 Hz
+    fired = np.zeros(20, dtype=bool)
+    fired[7:10] = True
+    outcome = event_outcome(fired, stamps, 500_000_000, 800_000_000, 500_000_000)
+    assert outcome.detected
+    assert outcome.latency_s == pytest.approx(0.2)
+    late = event_outcome(fired, stamps, 100_000_000, 200_000_000, 500_000_000)
+    assert late.detected
+    assert late.latency_s == pytest.approx(0.6)
+    assert not event_outcome(fired, stamps, 0, 100_000_000, 500_000_000).detected
+    # An alarm already raised before the fault is not a detection of it.
+    assert not event_outcome(fired, stamps, 800_000_000, 1_500_000_000, 500_000_000).detected
+    assert alarm_onsets(fired) == 1
+    fired[15] = True
+    assert alarm_onsets(fired) == 2
+
+
+def test_phase_correlation_measures_a_sideways_shift() -> None:
+    rng = np.random.default_rng(2)
+    scene = (rng.random((120, 200, 3)) * 255).astype(np.uint8)
+    scene = np.asarray(
+        [np.stack([np.convolve(row, np.ones(5) / 5, "same") for row in c.T]).T for c in scene]
+    ).astype(np.uint8)
+    frames = np.stack([scene[:, 20 - 3 * i : 180 - 3 * i] for i in range(3)])  # moves right
+    shifts = horizontal_shifts(frames, stride=1)
+    assert np.isnan(shifts[0])
+    assert shifts[1:] == pytest.approx([3.0, 3.0], abs=0.3)
+    assert horizontal_shifts(frames, stride=2)[2] == pytest.approx(6.0, abs=0.5)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Tiny monitors and baselines trained on one nominal drive, and drives with truth."""
+    root = tmp_path_factory.mktemp("evaluate")
+    train = root / "train.mcap"
+    simulate(train, SimConfig(seconds=14, seed=51, **SMALL, **WINDY))
+    train_cfam([train], root / "cfam.pt", CfamTrainOptions(preset="small", epochs=1, quiet=True))
+    train_sfam(
+        [train],
+        root / "sfam.pt",
+        SfamTrainOptions(preset="small", epochs=1, adversarial_epochs=0, quiet=True),
+    )
+    train_regressor([train], root / "regressor.pt", RegressorOptions(epochs=2, quiet=True))
+    result = runner.invoke(app, ["train", "motion", str(train), "--out", str(root / "motion.pt")])
+    assert result.exit_code == 0, result.output
+    assert "image-motion baseline u =" in result.stdout
+    drives = {"train": train}
+    for name, scenario, seed in (
+        ("nominal", "nominal", 52),
+        ("late-right", "late-right", 53),
+        ("bias", "actuator-bias", 54),
+    ):
+        drives[name] = root / f"{name}.mcap"
+        simulate(drives[name], SimConfig(scenario=scenario, seconds=24, seed=seed, **SMALL))
+    return {"root": root, **drives}
+
+
+def evaluate(setup: dict[str, Path], out: Path, *drives: Path) -> tuple[int, str, str]:
+    root = setup["root"]
+    result = runner.invoke(
+        app,
+        [
+            "evaluate",
+            *map(str, drives),
+            "--out",
+            str(out),
+            "--cfam",
+            str(root / "cfam.pt"),
+            "--sfam",
+            str(root / "sfam.pt"),
+            "--regressor",
+            str(root / "regressor.pt"),
+            "--motion",
+            str(root / "motion.pt"),
+        ],
+    )
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_path: Path) -> None:
+    untruthful = tmp_path / "copy.mcap"
+    untruthful.write_bytes(setup["nominal"].read_bytes())
+    out = tmp_path / "evaluation"
+    code, stdout, stderr = evaluate(
+        setup, out, setup["nominal"], setup["late-right"], setup["bias"], untruthful
+    )
+    assert code == 0, stderr
+    assert sorted(p.name for p in out.iterdir()) == [
+        "detection.csv",
+        "evaluation.json",
+        "evaluation.md",
+        "nominal.csv",
+        "roc.png",
+    ]
+    assert f"warning: {untruthful}: no .truth.json beside it; skipped" in stderr
+    with (out / "detection.csv").open() as stream:
+        rows = list(csv.DictReader(stream))
+    monitors = ["cfam", "sfam", "regressor", "motion"]
+    assert [(r["monitor"], r["scenario"]) for r in rows] == [
+        (m, s) for m in monitors for s in ("late-right", "actuator-bias")
+    ]
+    for row in rows:
+        assert row["windows"] == "1"
+        assert 0.0 <= float(row["frame_auroc"]) <= 1.0
+        assert float(row["recall"]) == int(row["detected"])
+    expected = {(r["monitor"], r["scenario"]) for r in rows if r["expected"] == "True"}
+    assert expected == {
+        ("cfam", "late-right"),
+        ("regressor", "late-right"),
+        ("sfam", "actuator-bias"),
+        ("motion", "actuator-bias"),
+    }
+    record = json.loads((out / "evaluation.json").read_text())
+    assert [n["monitor"] for n in record["nominal"]] == monitors
+    assert record["nominal"][0]["drives"] == 1
+    assert record["nominal"][0]["hours"] == pytest.approx(24 / 3600, rel=0.01)
+    assert "| CFAM | late-right | controller | yes |" in stdout
+    assert stdout == (out / "evaluation.md").read_text().split("drives.\n\n", 1)[1]
+
+
+def test_evaluate_needs_a_drive_with_truth_and_a_monitor(
+    setup: dict[str, Path], tmp_path: Path
+) -> None:
+    lonely = tmp_path / "lonely.mcap"
+    lonely.write_bytes(setup["nominal"].read_bytes())
+    code, _, stderr = evaluate(setup, tmp_path / "out", lonely)
+    assert code == 2
+    assert stderr.strip().splitlines() == [
+        "error: none of the drives has a .truth.json beside it; nothing to evaluate"
+    ]
+    assert not (tmp_path / "out").exists()
+    result = runner.invoke(app, ["evaluate", str(setup["nominal"]), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "give at least one monitor" in result.stderr
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(setup["nominal"].read_bytes())
+    bad.with_name(bad.name + ".truth.json").write_text("{not json")
+    code, _, stderr = evaluate(setup, tmp_path / "out", bad)
+    assert code == 2
+    assert len(stderr.strip().splitlines()) == 1
+    assert "not a readable simulator truth file" in stderr
+
+
+def test_the_regressor_learns_the_command(setup: dict[str, Path]) -> None:
+    monitor = RegressorMonitor.load(setup["root"] / "regressor.pt")
+    frames = load_frames([setup["train"]], (SIZE, SIZE))
+    torch.manual_seed(0)
+    untrained = RegressorMonitor({**monitor.record, "state_dict": SteeringRegressor().state_dict()})
+    trained_error = np.mean(monitor.score(frames.images, frames.steering) ** 2)
+    untrained_error = np.mean(untrained.score(frames.images, frames.steering) ** 2)
+    assert trained_error < 0.5 * untrained_error
+    stamps, scores = monitor.score_drive(setup["train"])
+    assert stamps.shape == scores.shape == (len(frames),)
