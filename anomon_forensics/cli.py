@@ -313,6 +313,12 @@ def train_sfam_command(
             "--ranking", help="Weight of the hinge ranking the recorded command first (0: off)."
         ),
     ] = 1.0,
+    history_noise: Annotated[
+        float,
+        typer.Option(
+            "--history-noise", help="Share of sequences trained with random past commands."
+        ),
+    ] = 0.0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarm_rate: FalseAlarmRate = 0.01,
@@ -339,6 +345,7 @@ def train_sfam_command(
             copy_penalty=copy_penalty,
             sequences_per_epoch=sequences_per_epoch,
             ranking=ranking,
+            history_noise=history_noise,
             seed=seed,
             device=device,
             false_alarm_rate=false_alarm_rate,

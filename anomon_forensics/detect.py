@@ -53,13 +53,28 @@ class Calibration:
         }
 
 
+def quiet_threshold(deviation: npt.NDArray[np.float64], n: int) -> float:
+    """The lowest threshold at which no ``n`` consecutive frames are all over it: the
+    largest, over every run of ``n`` frames, of the run's smallest deviation."""
+    values = np.nan_to_num(deviation, nan=0.0)
+    if values.size < n:
+        return float(values.max(initial=0.0))
+    runs = np.lib.stride_tricks.sliding_window_view(values, n)
+    return float(runs.min(axis=1).max())
+
+
 def calibrate(
     deviation: npt.NDArray[np.float64], false_alarm_rate: float = 0.01, n: int = 10
 ) -> Calibration:
-    """Threshold at the target frame false-alarm rate, then the quietest k-of-n window."""
+    """Threshold at the target frame false-alarm rate, then the smallest k of n for which
+    the held-back frames never trigger. Where even n of n triggers (anomalous frames come in
+    long runs), the threshold is raised until n of n stays quiet."""
     threshold = calibrate_threshold(deviation, false_alarm_rate)
     anomalous = np.nan_to_num(deviation, nan=0.0) > threshold
     k = calibrate_window(anomalous, n)
+    if trigger(anomalous, n, n).any():
+        threshold = quiet_threshold(deviation, n)
+        anomalous = np.nan_to_num(deviation, nan=0.0) > threshold
     return Calibration(
         threshold, k, n, false_alarm_rate, int(deviation.size), float(anomalous.mean())
     )

@@ -2,9 +2,10 @@
 
     python bench/sfam_quality.py --model anomon_forensics/shipped/sfam.pt [--out bench/results]
 
-Scores, through the same path ``analyze`` uses (a CFAM model is not needed): two unseen
-120 s nominal drives (seeds 200-201) and four drives each of ``actuator-stuck``,
-``actuator-bias`` and ``low-friction`` (40 s, seeds 400-403). Prints:
+Scores, through the same path ``analyze`` uses (a CFAM model is not needed), drives of the
+evaluation set of ``bench/evaluation.py`` (simulated here when missing): two unseen 120 s
+nominal drives (seeds 500-501) and the three drives each of ``actuator-stuck``,
+``actuator-bias`` and ``low-friction`` (40 s, seeds 600-602). Prints:
 
 - nominal: the mean DSSIM of the prediction under the recorded command against the real next
   frame, next to copying the last frame; the median |best candidate - recorded| as a share of
@@ -31,7 +32,7 @@ from anomon_forensics.scoring.dssim import SfamMonitor, frames_to_tensor
 from anomon_forensics.scoring.ssim import dssim
 from anomon_forensics.simulate import SimConfig, simulate
 
-DATA = Path(__file__).parent / "_data" / "sfam"
+DATA = Path(__file__).parent / "_data" / "evaluation"
 
 
 def drive(name: str, scenario: str, seed: int, seconds: float) -> Path:
@@ -76,7 +77,7 @@ def main() -> None:
         f"({monitor.threshold / span:.3f} of the range), window k={monitor.k} of n={monitor.n}"
     )
     options = AnalyzeOptions()
-    nominal = [drive(f"nominal{s}", "nominal", s, 120) for s in (200, 201)]
+    nominal = [drive(f"nominal{s}", "nominal", s, 120) for s in (500, 501)]
     results = [analyze_drive(p, None, monitor, options).monitors["sfam"] for p in nominal]
     deviation = np.concatenate([r.deviation[r.scored] for r in results])
     spread = np.concatenate([np.ptp(r.curves[r.scored], axis=1) for r in results])
@@ -92,7 +93,7 @@ def main() -> None:
     )
     examples = {}
     for scenario in ("actuator-stuck", "actuator-bias", "low-friction"):
-        paths = [drive(f"{scenario}{s}", scenario, s, 40) for s in range(400, 404)]
+        paths = [drive(f"{scenario}{s}", scenario, s, 40) for s in range(600, 603)]
         inside, caught = [], 0
         for path in paths:
             analysis = analyze_drive(path, None, monitor, options)

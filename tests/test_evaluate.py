@@ -19,7 +19,13 @@ from anomon_forensics.baselines.regressor import (
     train_regressor,
 )
 from anomon_forensics.cli import app
-from anomon_forensics.evaluation.metrics import alarm_onsets, event_outcome, roc_auc, roc_curve
+from anomon_forensics.evaluation.metrics import (
+    alarm_onsets,
+    event_outcome,
+    hit_rate,
+    roc_auc,
+    roc_curve,
+)
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.data import load_frames
@@ -39,6 +45,8 @@ def test_auroc_is_the_share_of_positive_negative_pairs_ranked_right() -> None:
     assert roc_auc(np.array([2.0, 3.0]), np.array([0.0, 1.0])) == 1.0
     assert roc_auc(np.ones(3), np.ones(4)) == 0.5
     assert np.isnan(roc_auc(np.zeros(0), np.ones(4)))
+    negative = np.arange(100.0)  # the 99th percentile is 98.01
+    assert hit_rate(np.array([50.0, 98.5, 99.0, 120.0]), negative, 0.01) == 0.75
 
 
 def test_roc_curve_runs_corner_to_corner_and_its_area_is_the_auroc() -> None:
@@ -157,6 +165,7 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
     for row in rows:
         assert row["windows"] == "1"
         assert 0.0 <= float(row["frame_auroc"]) <= 1.0
+        assert 0.0 <= float(row["hit_rate_at_1pct_fpr"]) <= 1.0
         assert float(row["recall"]) == int(row["detected"])
     expected = {(r["monitor"], r["scenario"]) for r in rows if r["expected"] == "True"}
     assert expected == {

@@ -183,6 +183,13 @@ def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(
     assert losses["rank"] >= 0.0
     plain = SfamTrainer(frames, SfamTrainOptions(preset="small", quiet=True, ranking=0.0))
     assert set(plain.stage1_step(plain.train_ends[:8])) == {"loss"}
+    # Past commands replaced at random: only the past ones, and in the asked share of rows.
+    noisy = SfamTrainer(frames, SfamTrainOptions(preset="small", quiet=True, history_noise=0.5))
+    actions = torch.linspace(-0.5, 0.5, 5).repeat(400, 1)
+    changed = (noisy.noisy_history(actions) != actions).any(dim=1)
+    assert (noisy.noisy_history(actions)[:, -1] == actions[:, -1]).all()
+    assert 0.4 < float(changed.float().mean()) < 0.6
+    assert torch.equal(trainer.noisy_history(actions), actions)  # history_noise 0: untouched
     # use_best restores the weights of the epoch with the lowest held-back deviation.
     trainer.best = {
         "score": 0.0,

@@ -32,6 +32,14 @@ def roc_auc(positive: FloatArray, negative: FloatArray) -> float:
     )
 
 
+def hit_rate(positive: FloatArray, negative: FloatArray, false_positive_rate: float) -> float:
+    """Share of ``positive`` above the ``1 - false_positive_rate`` quantile of ``negative``."""
+    if positive.size == 0 or negative.size == 0:
+        return float("nan")
+    threshold = np.quantile(negative, 1.0 - false_positive_rate)
+    return float(np.mean(positive > threshold))
+
+
 def roc_curve(positive: FloatArray, negative: FloatArray) -> tuple[FloatArray, FloatArray]:
     """False- and true-positive rates ``(K,)`` over every threshold, from (0, 0) to (1, 1)."""
     thresholds = np.unique(np.concatenate([positive, negative]))[::-1]

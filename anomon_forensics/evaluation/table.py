@@ -1,9 +1,11 @@
 """The evaluation's figures per monitor and scenario, as markdown, CSV, JSON and ROC plots.
 
 Frame-level ROC: the frames inside the fault windows of a scenario against every scored
-frame of the nominal drives. An event (one fault window) is detected when the monitor's
-trigger fires inside it or within ``GRACE_S`` after it; latency runs from the fault's onset
-to the first such frame. False alarms: separate trigger onsets on nominal drives, per hour.
+frame of the nominal drives; next to its area, the hit rate at a 1 % false-positive rate (the
+share of fault frames above the 99th percentile of the nominal frames' scores). An event
+(one fault window) is detected when an alarm (a rising edge of the monitor's trigger) goes off
+inside it or within ``GRACE_S`` after it; latency runs from the fault's onset to that alarm.
+False alarms: separate trigger onsets on nominal drives, per hour.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from anomon_forensics.folders import replace_folder, staging_for
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
-from .metrics import alarm_onsets, event_outcome, roc_auc, roc_curve
+from .metrics import alarm_onsets, event_outcome, hit_rate, roc_auc, roc_curve
 from .run import EvaluationSet
 
 GRACE_S = 0.5
@@ -48,6 +50,8 @@ class DetectionRow:
     recall: float
     median_latency_s: float
     frame_auroc: float
+    #: Share of fault-window frames over the 99th percentile of the nominal frames' scores.
+    hit_rate_at_1pct_fpr: float
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,7 @@ def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
                         else float("nan")
                     ),
                     frame_auroc=roc_auc(np.concatenate(positive), negative),
+                    hit_rate_at_1pct_fpr=hit_rate(np.concatenate(positive), negative, 0.01),
                 )
             )
     return rows
@@ -152,15 +157,15 @@ def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
     """The tables as markdown: detection per monitor and scenario, then nominal driving."""
     lines = [
         "| monitor | scenario | class | own class | detected | recall | median latency (s) "
-        "| frame AUROC |",
-        "|---|---|---|---|---|---|---|---|",
+        "| frame AUROC | hits at 1 % FPR |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in detections:
         lines.append(
             f"| {LABELS.get(row.monitor, row.monitor)} | {row.scenario} | {row.fault_class} "
             f"| {'yes' if row.expected else ''} | {row.detected}/{row.windows} "
             f"| {_number(row.recall, 2)} | {_number(row.median_latency_s, 2)} "
-            f"| {_number(row.frame_auroc)} |"
+            f"| {_number(row.frame_auroc)} | {_number(row.hit_rate_at_1pct_fpr, 2)} |"
         )
     lines += [
         "",

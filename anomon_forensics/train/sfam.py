@@ -65,6 +65,8 @@ class SfamTrainOptions:
     ranking: float = 1.0
     #: SSIM margin per unit of normalised command distance in the ranking hinge.
     ranking_margin: float = 0.05
+    #: Share of training sequences whose past commands are replaced by random ones.
+    history_noise: float = 0.0
     quiet: bool = False
 
 
@@ -116,10 +118,23 @@ class SfamTrainer:
         """Normalised commands drawn uniformly over [-1, 1]."""
         return (torch.rand(*shape, generator=self.rng) * 2 - 1).to(self.device)
 
+    def noisy_history(self, actions: Tensor) -> Tensor:
+        """``actions (B, 5)`` with the past commands of a random share of rows replaced, so
+        that the ranking cannot be won by agreeing with the past commands."""
+        if self.options.history_noise <= 0:
+            return actions
+        batch = actions.shape[0]
+        replace = torch.rand(batch, generator=self.rng) < self.options.history_noise
+        past = torch.where(
+            replace[:, None].to(self.device), self.uniform(batch, HISTORY), actions[:, :HISTORY]
+        )
+        return torch.cat([past, actions[:, HISTORY:]], dim=1)
+
     def prediction_loss(
         self, frames: Tensor, actions: Tensor, target: Tensor, last: Tensor
     ) -> tuple[Tensor, Tensor, dict[str, float]]:
         """The stage-1 loss (and the ranking hinge), the prediction ``(B, 3, H, W)``, parts."""
+        actions = self.noisy_history(actions)
         state, errors = self.model.observe(frames, actions[:, :HISTORY])
         r, _ = self.model.top_down(state, actions[:, HISTORY])
         prediction = self.model.predict_frame(r[0])
