@@ -318,7 +318,7 @@ def train_sfam_command(
         typer.Option(
             "--history-noise", help="Share of sequences trained with random past commands."
         ),
-    ] = 0.0,
+    ] = 1.0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarm_rate: FalseAlarmRate = 0.01,

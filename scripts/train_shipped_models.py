@@ -6,11 +6,13 @@ Recipe (deterministic for a given machine and torch build):
 - four nominal 120 s road drives from the simulator, seeds 100-103 (``SimConfig`` defaults,
   320x240 JPEG at 20 Hz, steering at 50 Hz, but gusts of 4.5 m/s instead of 2.5);
 - CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
-- SFAM: the fast preset (48x64), 10 stage-1 epochs of 3,000 random sequences each, no
+- SFAM: the fast preset (48x64), 8 stage-1 epochs of 3,000 random sequences each, no
   adversarial epoch, batch 16, seed 0, every 4th frame (5 Hz), a copy penalty of 0.1
   instead of the paper's 0.5 (at 0.5 the predictions came out washed out and worse than
-  copying the last frame), and the ranking hinge of ``SfamTrainOptions``;
-  the epoch with the best held-back median deviation is kept.
+  copying the last frame), the ranking hinge of ``SfamTrainOptions`` and random past
+  commands in every training sequence (``history_noise=1.0``: with the recorded past commands
+  the ranking was won by agreeing with them, and the monitor then agreed with a faulty
+  actuator's commands too); the epoch with the best held-back median deviation is kept.
 """
 
 from __future__ import annotations
@@ -33,11 +35,12 @@ from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast",
-    epochs=10,
+    epochs=8,
     adversarial_epochs=0,
     stride=4,
     copy_penalty=0.1,
     sequences_per_epoch=3000,
+    history_noise=1.0,
 )
 
 

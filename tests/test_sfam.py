@@ -176,7 +176,9 @@ def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(
     nominal_drive: Path,
 ) -> None:
     frames = load_frames([nominal_drive], (24, 16))
-    options = SfamTrainOptions(preset="small", batch_size=8, quiet=True, ranking=1.0)
+    options = SfamTrainOptions(
+        preset="small", batch_size=8, quiet=True, ranking=1.0, history_noise=0.0
+    )
     trainer = SfamTrainer(frames, options)
     losses = trainer.stage1_step(trainer.train_ends[:8])
     assert set(losses) == {"loss", "rank"}

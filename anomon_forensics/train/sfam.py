@@ -7,10 +7,13 @@ Salimans et al. 2016); the predictor minimises a weighted sum, with weights draw
 every step, of the real/fake cross entropy, the action cross entropy and KL(U || p(s | G)) on
 the 15-class softmax (Lee et al. 2018), plus the stage-1 loss that anchors it to the frames.
 
-One addition makes the predictor follow the command, which is what the monitor reads (an
+Two additions make the predictor follow the command, which is what the monitor reads (an
 argmin over candidates): a ranking hinge asks the prediction under the recorded ``u_{t+1}`` to
 match the real next frame better than the prediction under a random command, by a margin that
-grows with their distance.
+grows with their distance; and the past commands ``u_{t-3..t}`` of the training sequences are
+replaced by random ones, because with the recorded ones the easiest way to win the ranking is
+to prefer the ``u_{t+1}`` that continues them, and a monitor trained so agrees with whatever
+the controller commanded, a faulty actuator's commands included.
 """
 
 from __future__ import annotations
@@ -65,8 +68,9 @@ class SfamTrainOptions:
     ranking: float = 1.0
     #: SSIM margin per unit of normalised command distance in the ranking hinge.
     ranking_margin: float = 0.05
-    #: Share of training sequences whose past commands are replaced by random ones.
-    history_noise: float = 0.0
+    #: Share of training sequences whose past commands are replaced by random ones (with the
+    #: recorded ones, the ranking is won by agreeing with the past commands).
+    history_noise: float = 1.0
     quiet: bool = False
 
 
