@@ -54,7 +54,7 @@ def evaluation_set() -> list[Path]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train-monitors", action="store_true")
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "evaluation")
+    parser.add_argument("--out", type=Path, default=Path("bench/results/evaluation"))
     parser.add_argument("--results", type=Path, default=ROOT / "bench" / "results.md")
     args = parser.parse_args()
     started = time.perf_counter()
@@ -84,7 +84,11 @@ def main() -> None:
         "--motion",
         str(motion.relative_to(ROOT)),
         "--out",
-        str(args.out),
+        str(
+            args.out.resolve().relative_to(ROOT)
+            if args.out.resolve().is_relative_to(ROOT)
+            else args.out
+        ),
     ]
     executable = Path(sys.executable).with_name("anomon-forensics")
     result = subprocess.run(
