@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 BoolArray = npt.NDArray[np.bool_]
+
+
+def stored_trigger(record: Mapping[str, Any]) -> tuple[float, int, int]:
+    """A model file's calibrated threshold and its k-of-n window: ``(threshold, k, n)``."""
+    window = record["window"]
+    return float(record["threshold"]), int(window["k"]), int(window["n"])
 
 
 def calibrate_threshold(deviation: npt.NDArray[np.float64], false_alarm_rate: float) -> float:

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -84,11 +85,7 @@ def main() -> None:
         "--motion",
         str(motion.relative_to(ROOT)),
         "--out",
-        str(
-            args.out.resolve().relative_to(ROOT)
-            if args.out.resolve().is_relative_to(ROOT)
-            else args.out
-        ),
+        os.path.relpath(args.out.resolve(), ROOT),
     ]
     executable = Path(sys.executable).with_name("anomon-forensics")
     result = subprocess.run(

@@ -196,7 +196,7 @@ def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(
     trainer.best = {
         "score": 0.0,
         "epoch": 1,
-        "model": {k: torch.zeros_like(v) for k, v in trainer.model.state_dict().items()},
+        "weights": {k: torch.zeros_like(v) for k, v in trainer.model.state_dict().items()},
     }
     trainer.use_best()
     assert all(float(v.abs().sum()) == 0.0 for v in trainer.model.state_dict().values())

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate
+from anomon_forensics.detect import calibrate, stored_trigger
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import load_model, save_model
@@ -147,8 +147,7 @@ class RegressorMonitor:
             float(record["steering"]["low"]), float(record["steering"]["high"])
         )
         self.frame_interval_ns = int(record["frame_interval_ns"])
-        self.threshold = float(record["threshold"])
-        self.k, self.n = int(record["window"]["k"]), int(record["window"]["n"])
+        self.threshold, self.k, self.n = stored_trigger(record)
 
     @classmethod
     def load(cls, path: Path) -> RegressorMonitor:

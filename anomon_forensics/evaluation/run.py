@@ -73,6 +73,27 @@ class EvaluationSet:
     monitors: list[str]
     skipped: list[str] = field(default_factory=list)
 
+    @property
+    def nominal(self) -> list[ScoredDrive]:
+        return [d for d in self.drives if d.scenario == "nominal"]
+
+    def nominal_scores(self, monitor: str) -> npt.NDArray[np.float64]:
+        """``(V,)`` every scored frame's deviation on the nominal drives: the ROC negatives."""
+        values = [d.scores[monitor].deviation for d in self.nominal]
+        joined = np.concatenate(values) if values else np.zeros(0)
+        return joined[np.isfinite(joined)]
+
+    def fault_scores(self, monitor: str, kind: str) -> npt.NDArray[np.float64]:
+        """``(P,)`` the scored frames' deviations inside the windows of faults of ``kind``."""
+        values = [
+            d.scores[monitor].deviation[d.in_window(f)]
+            for d in self.drives
+            for f in d.faults
+            if f["kind"] == kind
+        ]
+        joined = np.concatenate(values) if values else np.zeros(0)
+        return joined[np.isfinite(joined)]
+
 
 def truth_path(log: Path) -> Path:
     return log.with_name(log.name + ".truth.json")
@@ -82,10 +103,11 @@ def read_truth(log: Path) -> dict[str, Any]:
     path = truth_path(log)
     try:
         truth = json.loads(path.read_text())
-        truth["scenario"], truth["fault_intervals"]
-    except (OSError, ValueError, KeyError, TypeError) as err:
+    except (OSError, ValueError) as err:
         raise UsageError(f"{path}: not a readable simulator truth file ({err})") from None
-    return dict(truth)
+    if not isinstance(truth, dict) or not {"scenario", "fault_intervals"} <= truth.keys():
+        raise UsageError(f"{path}: not a simulator truth file (no scenario or fault_intervals)")
+    return truth
 
 
 def _on_frames(

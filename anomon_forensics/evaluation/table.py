@@ -81,19 +81,16 @@ def fault_kinds(evaluation: EvaluationSet) -> list[str]:
 
 def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
     grace_ns = int(GRACE_S * 1e9)
-    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
     rows = []
     for monitor in evaluation.monitors:
-        negative = np.concatenate([d.scores[monitor].deviation for d in nominal] or [np.zeros(0)])
-        negative = negative[np.isfinite(negative)]
+        negative = evaluation.nominal_scores(monitor)
         for kind in fault_kinds(evaluation):
-            positive, outcomes, fault_class = [], [], ""
+            positive = evaluation.fault_scores(monitor, kind)
+            outcomes, fault_class = [], ""
             for drive in evaluation.drives:
                 scores = drive.scores[monitor]
                 for fault in (f for f in drive.faults if f["kind"] == kind):
                     fault_class = str(fault.get("fault_class", ""))
-                    window = scores.deviation[drive.in_window(fault)]
-                    positive.append(window[np.isfinite(window)])
                     outcomes.append(
                         event_outcome(
                             scores.trigger,
@@ -118,15 +115,15 @@ def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
                         if detected
                         else float("nan")
                     ),
-                    frame_auroc=roc_auc(np.concatenate(positive), negative),
-                    hit_rate_at_1pct_fpr=hit_rate(np.concatenate(positive), negative, 0.01),
+                    frame_auroc=roc_auc(positive, negative),
+                    hit_rate_at_1pct_fpr=hit_rate(positive, negative, 0.01),
                 )
             )
     return rows
 
 
 def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
-    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
+    nominal = evaluation.nominal
     hours = sum(d.seconds for d in nominal) / 3600
     rows = []
     for monitor in evaluation.monitors:
@@ -185,7 +182,6 @@ def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
 def roc_figure(evaluation: EvaluationSet) -> Any:
     """One panel per fault scenario, one ROC curve per monitor."""
     kinds = fault_kinds(evaluation)
-    nominal = [d for d in evaluation.drives if d.scenario == "nominal"]
     columns = min(4, max(1, len(kinds)))
     rows = max(1, int(np.ceil(len(kinds) / columns)))
     figure, axes = plt.subplots(
@@ -193,18 +189,8 @@ def roc_figure(evaluation: EvaluationSet) -> Any:
     )
     for ax, kind in zip(axes.flat, kinds, strict=False):
         for monitor in evaluation.monitors:
-            negative = np.concatenate(
-                [d.scores[monitor].deviation for d in nominal] or [np.zeros(0)]
-            )
-            positive = np.concatenate(
-                [
-                    d.scores[monitor].deviation[d.in_window(f)]
-                    for d in evaluation.drives
-                    for f in d.faults
-                    if f["kind"] == kind
-                ]
-            )
-            negative, positive = negative[np.isfinite(negative)], positive[np.isfinite(positive)]
+            negative = evaluation.nominal_scores(monitor)
+            positive = evaluation.fault_scores(monitor, kind)
             if positive.size == 0 or negative.size == 0:
                 continue
             fpr, tpr = roc_curve(positive, negative)

@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from anomon_forensics.detect import stored_trigger
 from anomon_forensics.models.sfam import PredNet, PredNetState
 
 from .ssim import dssim, ssim_candidates
@@ -252,9 +253,7 @@ class SfamMonitor:
         self.image_size = (config.width, config.height)
         self.frame_interval_ns = int(record["frame_interval_ns"])  # type: ignore[call-overload]
         self.set_grid(int(steering["grid_size"]))
-        self.threshold = float(record["threshold"])  # type: ignore[arg-type]
-        window: dict[str, int] = record["window"]  # type: ignore[assignment]
-        self.k, self.n = int(window["k"]), int(window["n"])
+        self.threshold, self.k, self.n = stored_trigger(record)
 
     @classmethod
     def load(cls, path: str | object, device: str = "cpu") -> SfamMonitor:

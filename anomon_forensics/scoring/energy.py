@@ -16,6 +16,7 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
+from anomon_forensics.detect import stored_trigger
 from anomon_forensics.models.cfam import Discriminator
 
 
@@ -126,9 +127,7 @@ class CfamMonitor:
         self.scale = SteeringScale(float(steering["low"]), float(steering["high"]))
         self.image_size = (config.image_size, config.image_size)
         self.set_grid(int(steering["grid_size"]))
-        self.threshold = float(record["threshold"])  # type: ignore[arg-type]
-        window: dict[str, int] = record["window"]  # type: ignore[assignment]
-        self.k, self.n = int(window["k"]), int(window["n"])
+        self.threshold, self.k, self.n = stored_trigger(record)
 
     @classmethod
     def load(cls, path: str | object, device: str = "cpu") -> CfamMonitor:

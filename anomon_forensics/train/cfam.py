@@ -20,7 +20,14 @@ from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.energy import EnergyScorer, images_to_tensor, score_curves
 
-from .common import fingerprint, load_resume, model_payload, resume_path
+from .common import (
+    fingerprint,
+    keep_if_best,
+    load_resume,
+    model_payload,
+    restore_best,
+    resume_path,
+)
 from .data import FrameSet, load_frames
 from .progress import TrainingProgress
 
@@ -130,19 +137,14 @@ class CfamTrainer:
         summary = {k: v / max(batches, 1) for k, v in totals.items()}
         summary.update(self.validate())
         self.history.append(summary)
-        score = summary["val_median_deviation"]
-        if self.best is None or score < self.best["score"]:
-            self.best = {
-                "score": score,
-                "epoch": self.epoch,
-                "discriminator": {k: v.clone() for k, v in self.discriminator.state_dict().items()},
-            }
+        self.best = keep_if_best(
+            self.best, summary["val_median_deviation"], self.epoch, self.discriminator
+        )
         return summary
 
     def use_best(self) -> None:
         """Keep the discriminator of the epoch with the lowest held-back median deviation."""
-        if self.best is not None:
-            self.discriminator.load_state_dict(self.best["discriminator"])
+        restore_best(self.best, self.discriminator)
 
     def batches_per_epoch(self) -> int:
         return max(1, int(np.ceil(self.train_index.size / self.options.batch_size)))

@@ -33,6 +33,23 @@ def load_resume(out: Path, expected: dict[str, Any], device: torch.device) -> di
     return state if state.get("fingerprint") == expected else None
 
 
+def keep_if_best(
+    best: dict[str, Any] | None, score: float, epoch: int, module: torch.nn.Module
+) -> dict[str, Any] | None:
+    """The record of the best epoch so far (lowest ``score``): ``best`` itself, or a new
+    ``{score, epoch, weights}`` holding a copy of ``module``'s weights when ``score`` is lower."""
+    if best is not None and score >= best["score"]:
+        return best
+    weights = {k: v.clone() for k, v in module.state_dict().items()}
+    return {"score": score, "epoch": epoch, "weights": weights}
+
+
+def restore_best(best: dict[str, Any] | None, module: torch.nn.Module) -> None:
+    """Load the best epoch's weights into ``module`` (nothing to do before any epoch)."""
+    if best is not None:
+        module.load_state_dict(best["weights"])
+
+
 def model_payload(
     *,
     config: dict[str, Any],

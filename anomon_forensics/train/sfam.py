@@ -38,7 +38,14 @@ from anomon_forensics.scoring.dssim import DssimScorer, frames_to_tensor
 from anomon_forensics.scoring.energy import score_curves
 from anomon_forensics.scoring.ssim import dssim, ssim
 
-from .common import fingerprint, load_resume, model_payload, resume_path
+from .common import (
+    fingerprint,
+    keep_if_best,
+    load_resume,
+    model_payload,
+    restore_best,
+    resume_path,
+)
 from .data import FrameSet, load_frames
 from .progress import TrainingProgress
 
@@ -217,19 +224,12 @@ class SfamTrainer:
         summary.update(self.validate())
         summary["stage"] = 2.0 if adversarial else 1.0
         self.history.append(summary)
-        score = summary["val_median_deviation"]
-        if self.best is None or score < self.best["score"]:
-            self.best = {
-                "score": score,
-                "epoch": self.epoch,
-                "model": {k: v.clone() for k, v in self.model.state_dict().items()},
-            }
+        self.best = keep_if_best(self.best, summary["val_median_deviation"], self.epoch, self.model)
         return summary
 
     def use_best(self) -> None:
         """Keep the predictor of the epoch with the lowest held-back median deviation."""
-        if self.best is not None:
-            self.model.load_state_dict(self.best["model"])
+        restore_best(self.best, self.model)
 
     def batches_per_epoch(self) -> int:
         count = self.train_ends.size
