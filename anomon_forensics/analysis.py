@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .detect import trigger
+from .detect import trigger, window_at, window_interval_ns
 from .drive import Drive, FramePlan, open_drive
 from .errors import UsageError
 from .scoring.dssim import SfamMonitor
@@ -183,9 +183,13 @@ def analyze_drive(
         timings: dict[str, float] = {"decode": 0.0, "cfam": 0.0, "sfam": 0.0}
         monitors = _score(drive, cfam, sfam, options, on_batch, timings)
         warnings = drive.warnings
-    if options.window is not None:
-        for result in monitors.values():
+    analysed_ns = resample or plan.quality.median_frame_interval_ns
+    for result in monitors.values():
+        if options.window is not None:
             result.k, result.n = options.window
+        else:  # the stored window spans the same time at this frame rate
+            calibrated_ns = window_interval_ns(result.model)
+            result.k, result.n = window_at(result.k, result.n, calibrated_ns, analysed_ns)
     if options.cfam_threshold is not None and "cfam" in monitors:
         monitors["cfam"].threshold = options.cfam_threshold
     if options.sfam_threshold is not None and "sfam" in monitors:

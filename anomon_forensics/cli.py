@@ -455,6 +455,47 @@ def train_motion_command(
     )
 
 
+@app.command("calibrate")
+def calibrate_command(
+    model: Annotated[Path, typer.Argument(help="A CFAM, SFAM, regressor or motion model file.")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Nominal drives the model was not trained on.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write (may be MODEL itself).")],
+    false_alarm_rate: FalseAlarmRate = 0.01,
+    window: WindowSize = 10,
+    device: DeviceOption = "cpu",
+    camera_topic: CameraTopic = None,
+    steering_topic: SteeringTopic = None,
+    steering_field: SteeringField = None,
+    time_source: TimeSourceOption = "header",
+) -> None:
+    """Set a monitor's threshold and k-of-n window again on separate nominal drives."""
+    from .calibration import recalibrate
+
+    with _user_errors():
+        _check_device(device)
+        record = recalibrate(
+            model,
+            logs,
+            out,
+            false_alarm_rate=false_alarm_rate,
+            window=window,
+            device=device,
+            drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            echo=lambda line: typer.echo(line, err=True),
+        )
+    calibration, previous = record["calibration"], record["calibration"]["previous"]
+    before = f" (was {previous['threshold']:.4f})" if "threshold" in previous else ""
+    typer.echo(
+        f"wrote {out}: {record['kind'].upper()} threshold {record['threshold']:.4f}{before}, "
+        f"k={record['window']['k']} of n={record['window']['n']} frames "
+        f"{record['window']['interval_ns'] / 1e6:.0f} ms apart; "
+        f"{100 * calibration['anomalous_fraction']:.2f} % of {calibration['calibration_frames']} "
+        "nominal frames over it"
+    )
+
+
 def _parse_window(window: str | None) -> tuple[int, int] | None:
     from .errors import UsageError
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +17,24 @@ def stored_trigger(record: Mapping[str, Any]) -> tuple[float, int, int]:
     """A model file's calibrated threshold and its k-of-n window: ``(threshold, k, n)``."""
     window = record["window"]
     return float(record["threshold"]), int(window["k"]), int(window["n"])
+
+
+def window_interval_ns(record: Mapping[str, Any]) -> int | None:
+    """The frame interval the stored k-of-n window was calibrated at (None: not recorded)."""
+    interval = record["window"].get("interval_ns")
+    return None if interval is None else int(interval)
+
+
+def window_at(
+    k: int, n: int, calibrated_ns: int | None, analysed_ns: int | None
+) -> tuple[int, int]:
+    """A k-of-n window calibrated at one frame interval, for frames ``analysed_ns`` apart:
+    the same span of time and the same share of it."""
+    if not calibrated_ns or not analysed_ns or calibrated_ns == analysed_ns:
+        return k, n
+    ratio = calibrated_ns / analysed_ns
+    scaled_n = max(1, math.floor(n * ratio + 0.5))
+    return min(scaled_n, max(1, math.ceil(k * scaled_n / n))), scaled_n
 
 
 def calibrate_threshold(deviation: npt.NDArray[np.float64], false_alarm_rate: float) -> float:
@@ -72,17 +91,22 @@ def quiet_threshold(deviation: npt.NDArray[np.float64], n: int) -> float:
 
 
 def calibrate(
-    deviation: npt.NDArray[np.float64], false_alarm_rate: float = 0.01, n: int = 10
+    deviation: npt.NDArray[np.float64] | Sequence[npt.NDArray[np.float64]],
+    false_alarm_rate: float = 0.01,
+    n: int = 10,
 ) -> Calibration:
     """Threshold at the target frame false-alarm rate, then the smallest k of n for which
-    the held-back frames never trigger. Where even n of n triggers (anomalous frames come in
-    long runs), the threshold is raised until n of n stays quiet."""
-    threshold = calibrate_threshold(deviation, false_alarm_rate)
-    anomalous = np.nan_to_num(deviation, nan=0.0) > threshold
-    k = calibrate_window(anomalous, n)
-    if trigger(anomalous, n, n).any():
-        threshold = quiet_threshold(deviation, n)
-        anomalous = np.nan_to_num(deviation, nan=0.0) > threshold
-    return Calibration(
-        threshold, k, n, false_alarm_rate, int(deviation.size), float(anomalous.mean())
-    )
+    the nominal frames never trigger. Where even n of n triggers (anomalous frames come in
+    long runs), the threshold is raised until n of n stays quiet.
+
+    ``deviation`` is one ``(F,)`` array or one per drive: a window never spans two drives."""
+    drives = [deviation] if isinstance(deviation, np.ndarray) else list(deviation)
+    threshold = calibrate_threshold(np.concatenate(drives), false_alarm_rate)
+    anomalous = [np.nan_to_num(d, nan=0.0) > threshold for d in drives]
+    k = max(calibrate_window(a, n) for a in anomalous)
+    if any(trigger(a, n, n).any() for a in anomalous):
+        threshold = max(quiet_threshold(d, n) for d in drives)
+        anomalous = [np.nan_to_num(d, nan=0.0) > threshold for d in drives]
+    frames = sum(int(d.size) for d in drives)
+    share = float(sum(int(a.sum()) for a in anomalous) / max(frames, 1))
+    return Calibration(threshold, k, n, false_alarm_rate, frames, share)

@@ -9,7 +9,8 @@
    nominal drives of seeds 100-103, which the evaluation never sees); with
    ``--train-monitors`` that recipe is rerun here first (about an hour on two cores).
 3. Baselines, on the same training drives: the steering regressor (5 epochs) and the
-   image-motion fit.
+   image-motion fit; like the shipped monitors, their thresholds and windows are then
+   calibrated on the nominal drives of seeds 200-203 (``anomon-forensics calibrate``).
 4. Runs ``anomon-forensics evaluate`` over the set, writes its folder to ``--out`` and the
    table to ``bench/results.md``.
 """
@@ -25,7 +26,8 @@ from pathlib import Path
 
 from anomon_forensics.baselines.motion import MotionOptions, train_motion
 from anomon_forensics.baselines.regressor import RegressorOptions, train_regressor
-from anomon_forensics.shipped import CFAM, SFAM
+from anomon_forensics.calibration import recalibrate
+from anomon_forensics.shipped import CFAM, SFAM, calibration_drives, training_drives
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
@@ -62,15 +64,21 @@ def main() -> None:
     drives = evaluation_set()
     models = DATA / "models"
     models.mkdir(exist_ok=True)
-    training = recipe.drives(ROOT / "bench" / "_data" / "shipped")
+    shipped_data = ROOT / "bench" / "_data" / "shipped"
+    training = training_drives(shipped_data)
+    calibration = calibration_drives(shipped_data)
     cfam, sfam = CFAM, SFAM
     if args.train_monitors:
         cfam, sfam = models / "cfam.pt", models / "sfam.pt"
         recipe.train_cfam(training, cfam, recipe.CFAM_OPTIONS)
         recipe.train_sfam(training, sfam, recipe.SFAM_OPTIONS)
+        for model in (cfam, sfam):
+            recalibrate(model, calibration, model, echo=lambda line: None)
     regressor, motion = models / "regressor.pt", models / "motion.pt"
     train_regressor(training, regressor, RegressorOptions(quiet=True))
     train_motion(training, motion, MotionOptions())
+    for model in (regressor, motion):  # the same calibration drives as the monitors
+        recalibrate(model, calibration, model, echo=lambda line: None)
     print(f"set and baselines ready in {time.perf_counter() - started:.0f} s", file=sys.stderr)
     command = [
         "anomon-forensics",
@@ -102,7 +110,8 @@ def main() -> None:
         f"Set: {nominal} nominal drives of 120 s (seeds {NOMINAL_SEEDS.start}-"
         f"{NOMINAL_SEEDS.stop - 1}) and {len(FAULT_SEEDS)} drives of 40 s for every fault "
         f"scenario (seeds {FAULT_SEEDS.start}-{FAULT_SEEDS.stop - 1}); monitors and baselines "
-        "trained on other nominal drives (seeds 100-103). A fault counts as detected when an "
+        "trained on other nominal drives (seeds 100-103) and calibrated on others again (seeds "
+        "200-203). A fault counts as detected when an "
         "alarm goes off inside its window or within 0.5 s after it; latency from the fault's "
         "onset; frame AUROC of the fault-window frames against every nominal frame. "
         '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n' + table

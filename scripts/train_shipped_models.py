@@ -12,7 +12,11 @@ Recipe (deterministic for a given machine and torch build):
   copying the last frame), the ranking hinge of ``SfamTrainOptions`` and random past
   commands in every training sequence (``history_noise=1.0``: with the recorded past commands
   the ranking was won by agreeing with them, and the monitor then agreed with a faulty
-  actuator's commands too); the epoch with the best held-back median deviation is kept.
+  actuator's commands too); the epoch with the best held-back median deviation is kept;
+- then both thresholds and trigger windows are calibrated again on four other nominal 120 s
+  drives, seeds 200-203 with the simulator's default weather (``anomon-forensics calibrate``):
+  the held-back end of the training drives gives thresholds too low for unseen drives.
+  ``--calibrate-only`` redoes just this step on the shipped files.
 """
 
 from __future__ import annotations
@@ -21,14 +25,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from anomon_forensics.shipped import (
-    CFAM,
-    SFAM,
-    TRAINING_GUST_M_S,
-    TRAINING_SECONDS,
-    TRAINING_SEEDS,
-)
-from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.calibration import recalibrate
+from anomon_forensics.shipped import CFAM, SFAM, calibration_drives, training_drives
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
@@ -44,32 +42,27 @@ SFAM_OPTIONS = SfamTrainOptions(
 )
 
 
-def drives(folder: Path) -> list[Path]:
-    """The training drives (simulated once into ``folder``)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for seed in TRAINING_SEEDS:
-        path = folder / f"train{seed}_gust{TRAINING_GUST_M_S:g}.mcap"
-        if not path.exists():
-            config = SimConfig(seed=seed, seconds=TRAINING_SECONDS, gust=TRAINING_GUST_M_S)
-            simulate(path, config)
-        paths.append(path)
-    return paths
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("bench/_data/shipped"))
     parser.add_argument("--only", choices=("cfam", "sfam"))
+    parser.add_argument("--calibrate-only", action="store_true")
     args = parser.parse_args()
-    if args.only in (None, "cfam"):
-        train_cfam(drives(args.data), args.data / "cfam.pt", CFAM_OPTIONS)
-        shutil.copy(args.data / "cfam.pt", CFAM)
-        print(f"wrote {CFAM}")
-    if args.only in (None, "sfam"):
-        train_sfam(drives(args.data), args.data / "sfam.pt", SFAM_OPTIONS)
-        shutil.copy(args.data / "sfam.pt", SFAM)
-        print(f"wrote {SFAM}")
+    for name, shipped in (("cfam", CFAM), ("sfam", SFAM)):
+        if args.only not in (None, name):
+            continue
+        if not args.calibrate_only:
+            trained = args.data / f"{name}.pt"
+            if name == "cfam":
+                train_cfam(training_drives(args.data), trained, CFAM_OPTIONS)
+            else:
+                train_sfam(training_drives(args.data), trained, SFAM_OPTIONS)
+            shutil.copy(trained, shipped)
+        record = recalibrate(shipped, calibration_drives(args.data), shipped)
+        print(
+            f"wrote {shipped}: threshold {record['threshold']:.4f}, "
+            f"k={record['window']['k']} of n={record['window']['n']}"
+        )
 
 
 if __name__ == "__main__":

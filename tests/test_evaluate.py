@@ -10,7 +10,7 @@ import torch
 from conftest import WINDY
 from typer.testing import CliRunner
 
-from anomon_forensics.baselines.motion import horizontal_shifts
+from anomon_forensics.baselines.motion import MotionMonitor, horizontal_shifts
 from anomon_forensics.baselines.regressor import (
     SIZE,
     RegressorMonitor,
@@ -19,6 +19,7 @@ from anomon_forensics.baselines.regressor import (
     train_regressor,
 )
 from anomon_forensics.cli import app
+from anomon_forensics.detect import calibrate
 from anomon_forensics.evaluation.metrics import (
     alarm_onsets,
     event_outcome,
@@ -215,3 +216,18 @@ def test_the_regressor_learns_the_command(setup: dict[str, Path]) -> None:
     assert trained_error < 0.5 * untrained_error
     stamps, scores = monitor.score_drive(setup["train"])
     assert stamps.shape == scores.shape == (len(frames),)
+
+
+def test_the_baselines_calibrate_like_the_monitors(setup: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "motion.pt"
+    nominal = setup["nominal"]
+    result = runner.invoke(
+        app, ["calibrate", str(setup["root"] / "motion.pt"), str(nominal), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert "MOTION threshold" in result.stdout
+    calibrated = MotionMonitor.load(out)
+    _, residual = MotionMonitor.load(setup["root"] / "motion.pt").score_drive(nominal)
+    expected = calibrate(residual, 0.01, 10)
+    assert calibrated.threshold == pytest.approx(expected.threshold)
+    assert (calibrated.k, calibrated.n) == (expected.k, 10)

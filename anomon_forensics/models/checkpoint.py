@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -59,11 +60,14 @@ def save_model(path: Path, kind: str, payload: dict[str, Any]) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def load_model(path: Path | str, kind: str) -> dict[str, Any]:
-    """Read a model file of ``kind`` (``cfam`` or ``sfam``), refusing anything else."""
+def load_model(path: Path | str, kind: str | tuple[str, ...]) -> dict[str, Any]:
+    """Read a model file of ``kind`` (``cfam``, ``sfam``, ... or one of several), refusing
+    anything else."""
     path = Path(path)
     if not path.is_file():
         raise ModelFileError(path, "no such model file")
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
+        raise ModelFileError(path, "not an anomon-forensics model file")
     try:
         record = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
@@ -76,8 +80,11 @@ def load_model(path: Path | str, kind: str) -> dict[str, Any]:
         raise ModelFileError(path, "not an anomon-forensics model file")
     if record.get("version") != FORMAT_VERSION:
         raise ModelFileError(path, f"model format version {record.get('version')} is not supported")
-    if record.get("kind") != kind:
-        raise ModelFileError(path, f"a {record.get('kind')} model, not a {kind} model")
+    kinds = (kind,) if isinstance(kind, str) else kind
+    if record.get("kind") not in kinds:
+        raise ModelFileError(
+            path, f"a {record.get('kind')} model, not a {' or '.join(kinds)} model"
+        )
     return record
 
 

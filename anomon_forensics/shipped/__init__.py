@@ -13,3 +13,36 @@ SFAM = FOLDER / "sfam.pt"
 TRAINING_SEEDS = (100, 101, 102, 103)
 TRAINING_SECONDS = 120.0
 TRAINING_GUST_M_S = 4.5
+
+#: Separate nominal drives (``SimConfig`` defaults) the shipped monitors' thresholds and
+#: trigger windows are calibrated on (``anomon-forensics calibrate``).
+CALIBRATION_SEEDS = (200, 201, 202, 203)
+CALIBRATION_SECONDS = 120.0
+
+
+def _simulated(folder: Path, name: str, seeds: tuple[int, ...], **config: float) -> list[Path]:
+    """Nominal drives ``<name with the seed>.mcap``, simulated into ``folder`` where they are
+    not there yet."""
+    from anomon_forensics.simulate import SimConfig, simulate
+
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for seed in seeds:
+        path = folder / f"{name.format(seed=seed)}.mcap"
+        if not path.exists():
+            simulate(path, SimConfig(seed=seed, **config))  # type: ignore[arg-type]
+        paths.append(path)
+    return paths
+
+
+def training_drives(folder: Path) -> list[Path]:
+    """The drives both shipped monitors are trained on."""
+    name = f"train{{seed}}_gust{TRAINING_GUST_M_S:g}"
+    return _simulated(
+        folder, name, TRAINING_SEEDS, seconds=TRAINING_SECONDS, gust=TRAINING_GUST_M_S
+    )
+
+
+def calibration_drives(folder: Path) -> list[Path]:
+    """The drives the shipped monitors' thresholds and windows are calibrated on."""
+    return _simulated(folder, "calibrate{seed}", CALIBRATION_SEEDS, seconds=CALIBRATION_SECONDS)

@@ -21,11 +21,14 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "noise": ("sensor", ("cfam", "sfam")),
 }
 
+#: Where a fault placed on a bend's entry starts, relative to the bend (m).
+BEND_ENTRY_LEAD_M = -4.0
+
 #: Where on the road each fault is placed.
 PLACEMENT = {
     "late-right": "right",
     "early-left": "straight",
-    "actuator-stuck": "bend",
+    "actuator-stuck": "bend-entry",
     "actuator-bias": "straight",
     "low-friction": "bend",
     "frozen-camera": "bend",
@@ -127,11 +130,13 @@ def place_fault(
         kind_ok = (
             where == "any"
             or segment.kind == where
-            or (where == "bend" and segment.kind in ("left", "right"))
+            or (where in ("bend", "bend-entry") and segment.kind in ("left", "right"))
         )
         if not kind_ok:
             continue
-        lead = 12.0  # metres in: curvature has ramped up, or the straight is settled
+        # Metres into the stretch: curvature has ramped up, or the straight is settled; a
+        # wheel that sticks on a bend's entry sticks before the turn-in.
+        lead = BEND_ENTRY_LEAD_M if where == "bend-entry" else 12.0
         need = duration_s * speed_m_s * (0.6 if where != "straight" else 1.0)
         if segment.end_m - segment.start_m - lead < need:
             continue

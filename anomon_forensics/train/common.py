@@ -79,7 +79,8 @@ def model_payload(
         "image_size": image_size,
         "frame_interval_ns": frame_interval_ns,
         "threshold": calibration.threshold,
-        "window": {"k": calibration.k, "n": calibration.n},
+        # Held-back frames are scored at the logs' own frame interval.
+        "window": {"k": calibration.k, "n": calibration.n, "interval_ns": frames.frame_interval_ns},
         "calibration": calibration.as_dict(),
         "provenance": {
             "logs": frames.logs,
