@@ -54,6 +54,13 @@ def hard_sigmoid(x: Tensor) -> Tensor:
     return torch.clamp(0.2 * x + 0.5, 0.0, 1.0)
 
 
+def max_pool2x2(x: Tensor) -> Tensor:
+    """``F.max_pool2d(x, 2)`` for even sizes, the same values: the maximum of strided views
+    is several times faster on a CPU than the pooling kernel."""
+    rows = torch.maximum(x[..., 0::2, :], x[..., 1::2, :])
+    return torch.maximum(rows[..., 0::2], rows[..., 1::2])
+
+
 @dataclass
 class PredNetState:
     """Per layer: ``r``, ``c`` ``(B, R_l, h_l, w_l)`` and ``e`` ``(B, 2 A_l, h_l, w_l)``."""
@@ -126,7 +133,7 @@ class PredNet(nn.Module):
             ahat = prediction if layer == 0 else torch.relu(self.ahat[layer](r[layer]))
             errors.append(torch.cat([torch.relu(ahat - target), torch.relu(target - ahat)], 1))
             if layer + 1 < self.config.layers:
-                target = F.max_pool2d(torch.relu(self.target[layer](errors[-1])), 2)
+                target = max_pool2x2(torch.relu(self.target[layer](errors[-1])))
         return errors, prediction
 
     def observe(self, frames: Tensor, actions: Tensor) -> tuple[PredNetState, list[list[Tensor]]]:

@@ -7,9 +7,12 @@ over ``E_l`` and ``R_l`` (shared, once per frame) and the part over ``down`` (pe
 at the top layer ``down`` is the tiled command, whose convolution is ``u`` times a map
 computed once per model. The observed steps use the same split: the part over the upsampled
 upper layer is computed at the upper layer's resolution, and the first step, whose ``E``,
-``R`` and cells are zero, needs only that part. The hard sigmoid's ``0.2 x + 0.5`` is folded
-into the gate weights, so each gate costs one clamp; the real next frame's SSIM statistics
-are filtered once per frame, not once per candidate.
+``R`` and cells are zero, needs only that part. That part is computed one output phase
+(every other row and column) at a time and the LSTM update follows on the phase, so the wide
+gate tensors are never interleaved; each layer's ``R`` is written inside a zero border that
+the next layer's windows read without a padded copy. The hard sigmoid's ``0.2 x + 0.5`` is
+folded into the gate weights, so each gate costs one clamp; the real next frame's SSIM
+statistics are filtered once per frame, not once per candidate.
 """
 
 from __future__ import annotations
@@ -45,21 +48,6 @@ def _phase_kernels(weight: Tensor) -> Tensor:
         kernels.append(torch.stack([r[..., 0], r[..., 1] + r[..., 2]], dim=3))
         kernels.append(torch.stack([r[..., 0] + r[..., 1], r[..., 2]], dim=3))
     return torch.stack(kernels)
-
-
-def conv_of_upsampled(x: Tensor, phases: Tensor) -> Tensor:
-    """``conv3x3(nearest_up2(x), padding=1)`` computed at ``x``'s resolution (exact).
-
-    ``x: (B, C, h, w)``, ``phases`` from :func:`_phase_kernels` -> ``(B, out, 2h, 2w)``.
-    """
-    batch, _, h, w = x.shape
-    out = x.new_empty(batch, phases.shape[1], 2 * h, 2 * w)
-    padded = F.pad(x, (1, 1, 1, 1))  # once; each phase reads the 2x2 windows it needs
-    for phase, kernel in enumerate(phases):
-        a, b = divmod(phase, 2)  # phase a sees input rows (-1, 0) when 0, (0, +1) when 1
-        window = padded[:, :, a : a + h + 1, b : b + w + 1]
-        out[:, :, a::2, b::2] = F.conv2d(window, kernel)
-    return out
 
 
 @dataclass
@@ -112,14 +100,76 @@ class DssimScorer:
             self.command_map = F.conv2d(ones, self.splits[top].down_weight, padding=1)[0]
 
     @staticmethod
-    def _lstm_update(gates: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
-        """:meth:`PredNet.lstm_update` on pre-activations with the hard sigmoid folded in;
-        ``gates`` is overwritten."""
+    def _lstm_update(gates: Tensor, c: Tensor | None, keep_cell: bool) -> tuple[Tensor, Tensor]:
+        """:meth:`PredNet.lstm_update` on pre-activations with the hard sigmoid folded in
+        (``c`` None: a zero cell). ``gates`` is overwritten; without ``keep_cell`` the
+        returned cell is not the new cell but scratch."""
         units = gates.shape[-3] // 4
         gates[..., : 3 * units, :, :].clamp_(0.0, 1.0)
+        gates[..., 3 * units :, :, :].tanh_()
         i, f, o, g = gates.chunk(4, dim=-3)
-        c_new = torch.addcmul(f * c, i, torch.tanh(g))
-        return o * torch.tanh(c_new), c_new
+        c_new = i * g if c is None else torch.addcmul(f * c, i, g)
+        squashed = torch.tanh(c_new) if keep_cell else c_new.tanh_()
+        return squashed.mul_(o), c_new
+
+    def _update(
+        self,
+        layer: int,
+        shared: Tensor,
+        cell: Tensor | None,
+        upper: Tensor | None,
+        u: Tensor | None,
+        keep_cell: bool = True,
+    ) -> tuple[Tensor, Tensor]:
+        """One ConvLSTM update of ``layer`` for ``M`` candidates of each of ``B`` frames.
+
+        ``shared: (B, 4R, h, w)``: the gate pre-activations' part over ``[E_l, R_l]`` plus the
+        bias; ``cell: (B, R, h, w)`` or None (zero); ``upper: (B M, C, h/2 + 2, w/2 + 2)``, the
+        upper layer's new ``R`` with a zero border, or at the top ``u: (B, M)`` the commands.
+        Returns the new ``R`` with a zero border, ``(B M, R, h + 2, w + 2)`` (the next layer
+        reads its windows without a padded copy), and the new cell ``(B M, R, h, w)``.
+
+        Below the top, the convolution over ``up(upper)`` is computed at ``upper``'s
+        resolution, one output phase (every other row and column) at a time, and the LSTM
+        update runs on that phase right away: the wide gate tensors are never interleaved,
+        only the four times narrower ``R`` and cell."""
+        rows = shared.shape[0] * (u.shape[1] if u is not None else 1)
+        if upper is not None:
+            rows = upper.shape[0]
+        units, h, w = shared.shape[1] // 4, shared.shape[2], shared.shape[3]
+        r_out = shared.new_zeros(rows, units, h + 2, w + 2)
+        inner = r_out[:, :, 1:-1, 1:-1]
+        if upper is None:
+            assert u is not None
+            gates = u[:, :, None, None, None] * self.command_map + shared[:, None]
+            r, c = self._lstm_update(gates, None if cell is None else cell[:, None], keep_cell)
+            inner.copy_(r.flatten(0, 1))
+            return r_out, c.flatten(0, 1)
+        phases = self.splits[layer].down_phases
+        assert phases is not None
+        batch = shared.shape[0]
+        c_out = shared.new_empty(rows, units, h, w) if keep_cell else inner
+        for phase, kernel in enumerate(phases):
+            a, b = divmod(phase, 2)  # phase a sees input rows (-1, 0) when 0, (0, +1) when 1
+            window = upper[:, :, a : a + h // 2 + 1, b : b + w // 2 + 1]
+            gates = F.conv2d(window, kernel).unflatten(0, (batch, -1))  # (B, M, 4R, h, w)
+            gates += shared[:, None, :, a::2, b::2]
+            part = None if cell is None else cell[:, None, :, a::2, b::2]
+            r, c = self._lstm_update(gates, part, keep_cell)
+            inner[:, :, a::2, b::2] = r.flatten(0, 1)
+            if keep_cell:
+                c_out[:, :, a::2, b::2] = c.flatten(0, 1)
+        return r_out, c_out
+
+    def _shared(self, layer: int, state: PredNetState | None, like: Tensor) -> Tensor:
+        """The gate pre-activations' part over ``[E_l, R_l]`` plus the bias, ``(B, 4R, h, w)``;
+        from a zero state only the bias."""
+        split = self.splits[layer]
+        if state is None:
+            h, w = self.model.config.size_at(layer)
+            return split.bias[None, :, None, None].expand(like.shape[0], -1, h, w)
+        inputs = torch.cat([state.e[layer], state.r[layer]], dim=1)
+        return F.conv2d(inputs, split.shared_weight, split.bias, padding=1)
 
     @torch.inference_mode()
     def predictions(self, frames: Tensor, actions: Tensor) -> Tensor:
@@ -127,65 +177,38 @@ class DssimScorer:
         candidate, ``(B, M, 3, H, W)``."""
         return self._last_pass(self.observe(frames, actions))
 
-    def _down_part(self, layer: int, upper: Tensor | None, u: Tensor | None) -> Tensor:
-        """The gate pre-activations' part over ``down`` plus the bias: ``u (B,)`` times the
-        command map at the top, else the convolution over ``up(upper)``."""
-        split = self.splits[layer]
-        if upper is None:
-            assert u is not None
-            part = u.reshape(-1, 1, 1, 1) * self.command_map
-        else:
-            assert split.down_phases is not None
-            part = conv_of_upsampled(upper, split.down_phases)
-        return part + split.bias[:, None, None]
-
     def observe(self, frames: Tensor, actions: Tensor) -> PredNetState:
         """:meth:`PredNet.observe` (the same numbers) through the split convolutions."""
-        model = self.model
-        count = model.config.layers
+        count = self.model.config.layers
         state: PredNetState | None = None
         for step in range(frames.shape[1]):
             r_new: list[Tensor] = [torch.empty(0)] * count
             c_new: list[Tensor] = [torch.empty(0)] * count
+            upper: Tensor | None = None
             for layer in reversed(range(count)):
-                upper = r_new[layer + 1] if layer + 1 < count else None
-                gates = self._down_part(layer, upper, actions[:, step])
-                if state is None:  # zero E, R and cells: only the part over down remains
-                    cell = gates.new_zeros(())
-                else:
-                    inputs = torch.cat([state.e[layer], state.r[layer]], dim=1)
-                    gates = gates + F.conv2d(inputs, self.splits[layer].shared_weight, padding=1)
-                    cell = state.c[layer]
-                r_new[layer], c_new[layer] = self._lstm_update(gates, cell)
-            errors, _ = model.bottom_up(r_new, frames[:, step])
+                shared = self._shared(layer, state, frames)
+                cell = None if state is None else state.c[layer]
+                u = actions[:, step, None]  # (B, 1): one "candidate", the recorded command
+                upper, c_new[layer] = self._update(layer, shared, cell, upper, u)
+                r_new[layer] = upper[:, :, 1:-1, 1:-1]
+            errors, _ = self.model.bottom_up(r_new, frames[:, step])
             state = PredNetState(r=r_new, c=c_new, e=errors)
         assert state is not None
         return state
 
     def _last_pass(self, state: PredNetState) -> Tensor:
-        model = self.model
-        batch, count = state.r[0].shape[0], self.grid.numel()
-        r_down: Tensor | None = None
-        for layer in reversed(range(model.config.layers)):
-            split = self.splits[layer]
-            shared = F.conv2d(
-                torch.cat([state.e[layer], state.r[layer]], dim=1),
-                split.shared_weight,
-                split.bias,
-                padding=1,
-            )  # (B, 4R, h, w)
-            if r_down is None:  # the top layer: the command's part is u_i * map
-                per_candidate = self.grid.reshape(1, count, 1, 1, 1) * self.command_map
-            else:  # conv over up(R_{l+1}), computed at R_{l+1}'s resolution
-                assert split.down_phases is not None
-                per_candidate = conv_of_upsampled(r_down, split.down_phases).unflatten(
-                    0, (batch, count)
-                )
-            gates = per_candidate + shared[:, None]  # (B, M, 4R, h, w)
-            r, _ = self._lstm_update(gates, state.c[layer][:, None])
-            r_down = r.flatten(0, 1)  # (B * M, R, h, w)
-        assert r_down is not None
-        return model.predict_frame(r_down).unflatten(0, (batch, count))
+        """The top-down pass under every candidate from the shared ``state``: the predicted
+        frames ``(B, M, 3, H, W)``."""
+        batch = state.r[0].shape[0]
+        commands = self.grid.expand(batch, -1)  # (B, M)
+        upper: Tensor | None = None
+        for layer in reversed(range(self.model.config.layers)):
+            shared = self._shared(layer, state, state.r[layer])
+            upper, _ = self._update(layer, shared, state.c[layer], upper, commands, keep_cell=False)
+        assert upper is not None
+        ahat = cast(nn.Conv2d, self.model.ahat[0])  # PredNet.predict_frame on the bordered R_0
+        prediction = F.conv2d(upper, ahat.weight, ahat.bias).clamp_(0.0, 1.0)
+        return prediction.unflatten(0, (batch, -1))
 
     def curves(self, frames: Tensor, actions: Tensor, target: Tensor) -> Tensor:
         """DSSIM ``(B, M)`` of every candidate's prediction against ``target: (B, 3, H, W)``.

@@ -16,7 +16,7 @@ TRAINING_GUST_M_S = 4.5
 
 #: Separate nominal drives (``SimConfig`` defaults) the shipped monitors' thresholds and
 #: trigger windows are calibrated on (``anomon-forensics calibrate``).
-CALIBRATION_SEEDS = (200, 201, 202, 203)
+CALIBRATION_SEEDS = tuple(range(200, 208))
 CALIBRATION_SECONDS = 120.0
 
 
