@@ -19,7 +19,7 @@ import numpy.typing as npt
 from .analysis import AnalyzeOptions, analyze_drive
 from .baselines.motion import MotionMonitor
 from .baselines.regressor import RegressorMonitor
-from .detect import calibrate
+from .detect import calibrate, resolution_floor, trigger
 from .errors import UsageError
 from .evaluation.run import read_truth, truth_path
 from .models.checkpoint import load_model, save_model
@@ -62,6 +62,33 @@ def _scorer(
     return rival
 
 
+def held_out_alarm_rate(
+    deviations: list[npt.NDArray[np.float64]],
+    interval_ns: int,
+    false_alarm_rate: float,
+    window: int,
+    floor: float,
+) -> float | None:
+    """False alarms per hour to expect on drives like these that the calibration did not see:
+    each drive in turn is left out, the rest calibrate, and the alarms (rising edges of the
+    trigger) on the one left out are counted. None with fewer than two drives."""
+    if len(deviations) < 2:
+        return None
+    alarms, frames = 0, 0
+    for index, left_out in enumerate(deviations):
+        rest = [d for i, d in enumerate(deviations) if i != index]
+        if not any(np.isfinite(d).any() for d in rest):
+            continue
+        calibration = calibrate(rest, false_alarm_rate, window, floor)
+        fired = trigger(
+            np.nan_to_num(left_out, nan=0.0) > calibration.threshold, calibration.k, calibration.n
+        )
+        alarms += int(np.count_nonzero(np.diff(fired.astype(np.int8), prepend=0) == 1))
+        frames += int(left_out.size)
+    hours = frames * interval_ns / 3.6e12
+    return alarms / hours if hours > 0 else None
+
+
 def recalibrate(
     model: Path,
     logs: list[Path],
@@ -96,15 +123,22 @@ def recalibrate(
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored")
     if not any(np.isfinite(d).any() for d in deviations):
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
-    calibration = calibrate(deviations, false_alarm_rate, window)
+    floor = resolution_floor(record) if kind in ("cfam", "sfam") else 0.0
+    calibration = calibrate(deviations, false_alarm_rate, window, floor)
     interval_ns = int(np.median(intervals))
+    held_out = held_out_alarm_rate(deviations, interval_ns, false_alarm_rate, window, floor)
     new = {key: value for key, value in record.items() if key not in _HEADER}
     new["threshold"] = calibration.threshold
     new["window"] = {"k": calibration.k, "n": calibration.n, "interval_ns": interval_ns}
     new["calibration"] = {
         **calibration.as_dict(),
         "logs": used,
-        "previous": record.get("calibration", {}),
+        "held_out_false_alarms_per_hour": held_out,
+        "previous": {  # the one before (not its own history)
+            **{k: v for k, v in record.get("calibration", {}).items() if k != "previous"},
+            "threshold": record["threshold"],
+            "window": record["window"],
+        },
     }
     save_model(out, kind, new)
     return {"kind": kind, **new}

@@ -494,6 +494,12 @@ def calibrate_command(
         f"{100 * calibration['anomalous_fraction']:.2f} % of {calibration['calibration_frames']} "
         "nominal frames over it"
     )
+    held_out = calibration["held_out_false_alarms_per_hour"]
+    if held_out is not None:
+        typer.echo(
+            f"each drive left out in turn and the rest calibrating: {held_out:.1f} false alarms "
+            "per hour on the drive left out (more nominal drives lower it)"
+        )
 
 
 def _parse_window(window: str | None) -> tuple[int, int] | None:

@@ -13,6 +13,13 @@ import numpy.typing as npt
 BoolArray = npt.NDArray[np.bool_]
 
 
+def resolution_floor(record: Mapping[str, Any]) -> float:
+    """One step of a monitor's candidate grid: a curve's minimum is not resolved more finely
+    than that, so no threshold is set under it."""
+    steering = record["steering"]
+    return (float(steering["high"]) - float(steering["low"])) / (int(steering["grid_size"]) - 1)
+
+
 def stored_trigger(record: Mapping[str, Any]) -> tuple[float, int, int]:
     """A model file's calibrated threshold and its k-of-n window: ``(threshold, k, n)``."""
     window = record["window"]
@@ -94,14 +101,15 @@ def calibrate(
     deviation: npt.NDArray[np.float64] | Sequence[npt.NDArray[np.float64]],
     false_alarm_rate: float = 0.01,
     n: int = 10,
+    floor: float = 0.0,
 ) -> Calibration:
-    """Threshold at the target frame false-alarm rate, then the smallest k of n for which
-    the nominal frames never trigger. Where even n of n triggers (anomalous frames come in
-    long runs), the threshold is raised until n of n stays quiet.
+    """Threshold at the target frame false-alarm rate (never under ``floor``), then the
+    smallest k of n for which the nominal frames never trigger. Where even n of n triggers
+    (anomalous frames come in long runs), the threshold is raised until n of n stays quiet.
 
     ``deviation`` is one ``(F,)`` array or one per drive: a window never spans two drives."""
     drives = [deviation] if isinstance(deviation, np.ndarray) else list(deviation)
-    threshold = calibrate_threshold(np.concatenate(drives), false_alarm_rate)
+    threshold = max(calibrate_threshold(np.concatenate(drives), false_alarm_rate), floor)
     anomalous = [np.nan_to_num(d, nan=0.0) > threshold for d in drives]
     k = max(calibrate_window(a, n) for a in anomalous)
     if any(trigger(a, n, n).any() for a in anomalous):

@@ -10,8 +10,9 @@ import torch
 from conftest import WINDY
 from typer.testing import CliRunner
 
+from anomon_forensics.calibration import held_out_alarm_rate
 from anomon_forensics.cli import app
-from anomon_forensics.detect import calibrate
+from anomon_forensics.detect import calibrate, resolution_floor
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
@@ -83,7 +84,8 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
         ].to_numpy()
         for name in ("a", "b")
     ]
-    expected = calibrate(deviations, false_alarm_rate=0.05, n=6)
+    floor = resolution_floor(torch.load(setup["sfam"], weights_only=True))
+    expected = calibrate(deviations, false_alarm_rate=0.05, n=6, floor=floor)
     assert record["threshold"] == pytest.approx(expected.threshold)
     assert record["window"]["k"] == expected.k
     assert record["window"]["n"] == 6
@@ -97,6 +99,8 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
         == torch.load(setup["sfam"], weights_only=True)["threshold"]
     )
     assert f"wrote {out}: SFAM threshold {expected.threshold:.4f}" in result.stdout
+    assert "false alarms per hour on the drive left out" in result.stdout
+    assert calibration["held_out_false_alarms_per_hour"] >= 0
     # analyze picks the new calibration up.
     frames, summary = sfam_deviation(setup, setup["a"], out, tmp_path / "again")
     assert summary["monitors"]["sfam"]["threshold"] == pytest.approx(expected.threshold)
@@ -128,3 +132,16 @@ def test_calibrate_refuses_faulty_drives_and_bad_options(
     result = runner.invoke(app, ["calibrate", str(setup["a"]), str(setup["a"]), "--out", str(out)])
     assert result.exit_code == 2
     assert "a.mcap: not an anomon-forensics model file" in result.stderr
+
+
+def test_held_out_alarms_count_what_the_other_drives_did_not_foresee() -> None:
+    rng = np.random.default_rng(0)
+    quiet = rng.uniform(0.0, 0.1, 1000)
+    burst = rng.uniform(0.0, 0.1, 1000)
+    burst[500:520] = 1.0  # an excursion the quiet drive's calibration knows nothing of
+    # Left out, the burst drive fires once against the quiet drive's calibration; the quiet
+    # drive stays quiet against the burst drive's (its threshold rose over the burst).
+    hours = 2000 * 50_000_000 / 3.6e12
+    rate = held_out_alarm_rate([quiet, burst], 50_000_000, 0.01, 10, 0.0)
+    assert rate == pytest.approx(1 / hours)
+    assert held_out_alarm_rate([quiet], 50_000_000, 0.01, 10, 0.0) is None

@@ -59,3 +59,11 @@ def test_window_at_keeps_the_span_and_the_share(
     k: int, n: int, calibrated: int | None, analysed: int | None, expected: tuple[int, int]
 ) -> None:
     assert window_at(k, n, calibrated, analysed) == expected
+
+
+def test_no_threshold_under_the_floor() -> None:
+    deviation = np.linspace(0.0, 0.01, 500)  # a model far finer than its candidate grid
+    calibration = calibrate(deviation, false_alarm_rate=0.01, n=10, floor=0.05)
+    assert calibration.threshold == 0.05
+    assert calibration.k == 2  # nothing over it
+    assert calibration.anomalous_fraction == 0.0

@@ -221,7 +221,8 @@ def train_cfam(
     trainer.use_best()
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
-    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
+    step = float(grid_values[1] - grid_values[0])  # a curve's resolution: no threshold under it
+    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window, step)
     payload = model_payload(
         config=config.as_dict(),
         state_dict=trainer.discriminator.cpu().state_dict(),

@@ -327,7 +327,8 @@ def train_sfam(
     trainer.use_best()
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
-    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window)
+    step = float(held["grid"][1] - held["grid"][0])  # a curve's resolution: no threshold under it
+    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window, step)
     payload = model_payload(
         config=config.as_dict(),
         state_dict=trainer.model.cpu().state_dict(),
