@@ -10,7 +10,7 @@
    ``--train-monitors`` that recipe is rerun here first (about an hour on two cores).
 3. Baselines, on the same training drives: the steering regressor (5 epochs) and the
    image-motion fit; like the shipped monitors, their thresholds and windows are then
-   calibrated on the nominal drives of seeds 200-203 (``anomon-forensics calibrate``).
+   calibrated on the nominal drives of seeds 200-207 (``anomon-forensics calibrate``).
 4. Runs ``anomon-forensics evaluate`` over the set, writes its folder to ``--out`` and the
    table to ``bench/results.md``.
 """
@@ -111,7 +111,7 @@ def main() -> None:
         f"{NOMINAL_SEEDS.stop - 1}) and {len(FAULT_SEEDS)} drives of 40 s for every fault "
         f"scenario (seeds {FAULT_SEEDS.start}-{FAULT_SEEDS.stop - 1}); monitors and baselines "
         "trained on other nominal drives (seeds 100-103) and calibrated on others again (seeds "
-        "200-203). A fault counts as detected when an "
+        "200-207). A fault counts as detected when an "
         "alarm goes off inside its window or within 0.5 s after it; latency from the fault's "
         "onset; frame AUROC of the fault-window frames against every nominal frame. "
         '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n' + table

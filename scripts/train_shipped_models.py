@@ -13,8 +13,8 @@ Recipe (deterministic for a given machine and torch build):
   commands in every training sequence (``history_noise=1.0``: with the recorded past commands
   the ranking was won by agreeing with them, and the monitor then agreed with a faulty
   actuator's commands too); the epoch with the best held-back median deviation is kept;
-- then both thresholds and trigger windows are calibrated again on four other nominal 120 s
-  drives, seeds 200-203 with the simulator's default weather (``anomon-forensics calibrate``):
+- then both thresholds and trigger windows are calibrated again on eight other nominal 120 s
+  drives, seeds 200-207 with the simulator's default weather (``anomon-forensics calibrate``):
   the held-back end of the training drives gives thresholds too low for unseen drives.
   ``--calibrate-only`` redoes just this step on the shipped files.
 """
