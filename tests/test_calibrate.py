@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from anomon_forensics.calibration import held_out_alarm_rate
 from anomon_forensics.cli import app
 from anomon_forensics.detect import calibrate, resolution_floor
+from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
@@ -145,3 +146,19 @@ def test_held_out_alarms_count_what_the_other_drives_did_not_foresee() -> None:
     rate = held_out_alarm_rate([quiet, burst], 50_000_000, 0.01, 10, 0.0)
     assert rate == pytest.approx(1 / hours)
     assert held_out_alarm_rate([quiet], 50_000_000, 0.01, 10, 0.0) is None
+
+
+def test_analyze_keeps_the_window_span_at_its_own_frame_rate(
+    setup: dict[str, Path], tmp_path: Path
+) -> None:
+    record = torch.load(setup["sfam"], weights_only=True)
+    # A window of 6 of 10 frames calibrated 50 ms apart spans 0.5 s; SFAM alone reads these
+    # logs at its own 100 ms, where the same span is 5 frames, 3 of them anomalous.
+    window = {"k": 6, "n": 10, "interval_ns": record["frame_interval_ns"] // 2}
+    payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
+    model = tmp_path / "sfam.pt"
+    save_model(model, "sfam", {**payload, "window": window})
+    _, summary = sfam_deviation(setup, setup["a"], model, tmp_path / "report")
+    assert (summary["monitors"]["sfam"]["k"], summary["monitors"]["sfam"]["n"]) == (3, 5)
+    _, summary = sfam_deviation(setup, setup["a"], model, tmp_path / "forced", "--window", "4/7")
+    assert (summary["monitors"]["sfam"]["k"], summary["monitors"]["sfam"]["n"]) == (4, 7)
