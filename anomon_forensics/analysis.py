@@ -101,6 +101,11 @@ class Analysis:
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
+    def frame_interval_ns(self) -> int:
+        """The spacing of the scored frames: the resampled interval, else the log's own."""
+        return self.resampled_to_ns or self.plan.quality.median_frame_interval_ns
+
+    @property
     def t_s(self) -> npt.NDArray[np.float64]:
         stamps = self.plan.stamp_ns
         return (stamps - stamps[0]) / 1e9 if stamps.size else np.zeros(0)
@@ -183,19 +188,20 @@ def analyze_drive(
         timings: dict[str, float] = {"decode": 0.0, "cfam": 0.0, "sfam": 0.0}
         monitors = _score(drive, cfam, sfam, options, on_batch, timings)
         warnings = drive.warnings
-    analysed_ns = resample or plan.quality.median_frame_interval_ns
+    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
+    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride, timings)
     for result in monitors.values():
         if options.window is not None:
             result.k, result.n = options.window
         else:  # the stored window spans the same time at this frame rate
             calibrated_ns = window_interval_ns(result.model)
-            result.k, result.n = window_at(result.k, result.n, calibrated_ns, analysed_ns)
+            result.k, result.n = window_at(
+                result.k, result.n, calibrated_ns, analysis.frame_interval_ns
+            )
     if options.cfam_threshold is not None and "cfam" in monitors:
         monitors["cfam"].threshold = options.cfam_threshold
     if options.sfam_threshold is not None and "sfam" in monitors:
         monitors["sfam"].threshold = options.sfam_threshold
-    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
-    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride, timings)
     analysis.incidents = find_incidents(analysis)
     return analysis
 

@@ -21,6 +21,7 @@ from .baselines.motion import MotionMonitor
 from .baselines.regressor import RegressorMonitor
 from .detect import calibrate, resolution_floor, trigger
 from .errors import UsageError
+from .evaluation.metrics import alarm_onsets
 from .evaluation.run import read_truth, truth_path
 from .models.checkpoint import load_model, save_model
 from .scoring.dssim import SfamMonitor
@@ -50,8 +51,7 @@ def _scorer(
 
         def monitor(log: Path) -> tuple[npt.NDArray[np.float64], int]:
             analysis = analyze_drive(log, cfam, sfam, options)
-            interval = analysis.resampled_to_ns or analysis.plan.quality.median_frame_interval_ns
-            return analysis.monitors[kind].deviation, interval
+            return analysis.monitors[kind].deviation, analysis.frame_interval_ns
 
         return monitor
     baseline: Any = RegressorMonitor(record) if kind == "regressor" else MotionMonitor(record)
@@ -80,10 +80,8 @@ def held_out_alarm_rate(
         if not any(np.isfinite(d).any() for d in rest):
             continue
         calibration = calibrate(rest, false_alarm_rate, window, floor)
-        fired = trigger(
-            np.nan_to_num(left_out, nan=0.0) > calibration.threshold, calibration.k, calibration.n
-        )
-        alarms += int(np.count_nonzero(np.diff(fired.astype(np.int8), prepend=0) == 1))
+        anomalous = np.nan_to_num(left_out, nan=0.0) > calibration.threshold
+        alarms += alarm_onsets(trigger(anomalous, calibration.k, calibration.n))
         frames += int(left_out.size)
     hours = frames * interval_ns / 3.6e12
     return alarms / hours if hours > 0 else None

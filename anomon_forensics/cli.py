@@ -485,10 +485,10 @@ def calibrate_command(
             drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             echo=lambda line: typer.echo(line, err=True),
         )
-    calibration, previous = record["calibration"], record["calibration"]["previous"]
-    before = f" (was {previous['threshold']:.4f})" if "threshold" in previous else ""
+    calibration = record["calibration"]
     typer.echo(
-        f"wrote {out}: {record['kind'].upper()} threshold {record['threshold']:.4f}{before}, "
+        f"wrote {out}: {record['kind'].upper()} threshold {record['threshold']:.4f} "
+        f"(was {calibration['previous']['threshold']:.4f}), "
         f"k={record['window']['k']} of n={record['window']['n']} frames "
         f"{record['window']['interval_ns'] / 1e6:.0f} ms apart; "
         f"{100 * calibration['anomalous_fraction']:.2f} % of {calibration['calibration_frames']} "

@@ -54,6 +54,41 @@ def fast_path_parts(
     )
 
 
+@torch.inference_mode()
+def building_blocks(config: SfamConfig, batch: int) -> str:
+    """Two blocks of the fast path next to what they replace, same run: 2x2 max pooling by
+    strided maxima vs ``F.max_pool2d`` (layer 0's targets), and SSIM filtering by banded
+    matrix products vs depthwise convolutions (15 candidates' statistics)."""
+    import torch.nn.functional as F
+
+    from anomon_forensics.models.sfam import max_pool2x2
+    from anomon_forensics.scoring.ssim import _blur, gaussian_window
+
+    pooled = torch.rand(batch, config.channels[1], config.height, config.width)
+    stats = torch.rand(batch * 15, 9, config.height, config.width)
+    window = gaussian_window()
+    taps = window.numel()
+    horizontal = window.reshape(1, 1, 1, taps).expand(9, 1, 1, taps)
+    vertical = window.reshape(1, 1, taps, 1).expand(9, 1, taps, 1)
+
+    def depthwise() -> torch.Tensor:
+        return F.conv2d(F.conv2d(stats, horizontal, groups=9), vertical, groups=9)
+
+    rates = {
+        "max pooling": (
+            rate(lambda: max_pool2x2(pooled), batch, batch),
+            rate(lambda: F.max_pool2d(pooled, 2), batch, batch),
+        ),
+        "SSIM filtering": (
+            rate(lambda: _blur(stats, window), batch, batch),
+            rate(depthwise, batch, batch),
+        ),
+    }
+    return "       blocks vs what they replace: " + ", ".join(
+        f"{name} {new / old:.1f}x" for name, (new, old) in rates.items()
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=32)
@@ -85,6 +120,7 @@ def main() -> None:
         )
         if preset == "fast":
             print(fast_path_parts(scorer, frames, actions, target, args.frames))
+            print(building_blocks(config, args.batch))
         model.train()
         optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
         batch = torch.rand(16, 4, 3, config.height, config.width)

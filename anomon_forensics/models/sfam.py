@@ -55,8 +55,8 @@ def hard_sigmoid(x: Tensor) -> Tensor:
 
 
 def max_pool2x2(x: Tensor) -> Tensor:
-    """``F.max_pool2d(x, 2)`` for even sizes, the same values: the maximum of strided views
-    is several times faster on a CPU than the pooling kernel."""
+    """``F.max_pool2d(x, 2)`` for even sizes, the same values, as the maximum of strided
+    views: on a CPU faster than the pooling kernel (``bench/sfam.py`` times both)."""
     rows = torch.maximum(x[..., 0::2, :], x[..., 1::2, :])
     return torch.maximum(rows[..., 0::2], rows[..., 1::2])
 

@@ -133,21 +133,20 @@ class DssimScorer:
         resolution, one output phase (every other row and column) at a time, and the LSTM
         update runs on that phase right away: the wide gate tensors are never interleaved,
         only the four times narrower ``R`` and cell."""
-        rows = shared.shape[0] * (u.shape[1] if u is not None else 1)
-        if upper is not None:
-            rows = upper.shape[0]
         units, h, w = shared.shape[1] // 4, shared.shape[2], shared.shape[3]
-        r_out = shared.new_zeros(rows, units, h + 2, w + 2)
-        inner = r_out[:, :, 1:-1, 1:-1]
         if upper is None:
             assert u is not None
+            r_out = shared.new_zeros(u.numel(), units, h + 2, w + 2)  # (B M, R, h + 2, w + 2)
+            inner = r_out[:, :, 1:-1, 1:-1]
             gates = u[:, :, None, None, None] * self.command_map + shared[:, None]
             r, c = self._lstm_update(gates, None if cell is None else cell[:, None], keep_cell)
             inner.copy_(r.flatten(0, 1))
             return r_out, c.flatten(0, 1)
         phases = self.splits[layer].down_phases
         assert phases is not None
-        batch = shared.shape[0]
+        batch, rows = shared.shape[0], upper.shape[0]
+        r_out = shared.new_zeros(rows, units, h + 2, w + 2)
+        inner = r_out[:, :, 1:-1, 1:-1]
         c_out = shared.new_empty(rows, units, h, w) if keep_cell else inner
         for phase, kernel in enumerate(phases):
             a, b = divmod(phase, 2)  # phase a sees input rows (-1, 0) when 0, (0, +1) when 1

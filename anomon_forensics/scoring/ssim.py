@@ -34,8 +34,8 @@ def _band(size: int, window: Tensor) -> Tensor:
 def _blur(x: Tensor, window: Tensor) -> Tensor:
     """Separable valid-mode filtering of ``(B, C, H, W)`` with ``window: (K,)``.
 
-    Two matrix products with banded matrices: on a CPU several times faster than the
-    depthwise convolutions they replace, and the same sums."""
+    Two matrix products with banded matrices, the same sums as depthwise convolutions but
+    faster on a CPU (see the DSSIM part of ``bench/sfam.py``)."""
     window = window.to(x)
     rows = _band(x.shape[-2], window)  # (H, H - K + 1)
     columns = _band(x.shape[-1], window)  # (W, W - K + 1)
