@@ -169,6 +169,14 @@ def simulate_command(
     fault_seconds: Annotated[
         float, typer.Option("--fault-seconds", help="How long the fault lasts.")
     ] = 2.0,
+    dither: Annotated[
+        float,
+        typer.Option(
+            "--dither",
+            help="Exploration in the controller's commands (largest offset, 0 for none); "
+            "for SFAM training drives.",
+        ),
+    ] = 0.0,
 ) -> None:
     """Write a synthetic drive with an injected fault, and OUT.truth.json beside it."""
     from .errors import UsageError
@@ -190,6 +198,7 @@ def simulate_command(
             height=height,
             fault_duration_s=fault_seconds,
             raw=raw,
+            dither=dither,
         )
         truth = simulate(out, config, log_format)
     frames = len(truth["frames"]["stamp_ns"])

@@ -6,11 +6,13 @@
    (seeds 500-509, 20 minutes in all) and three 40 s drives of every fault scenario (seeds
    600-602), all with the simulator's defaults.
 2. Monitors: the shipped CFAM and SFAM (trained by ``scripts/train_shipped_models.py`` on the
-   nominal drives of seeds 100-103, which the evaluation never sees); with
-   ``--train-monitors`` that recipe is rerun here first (about an hour on two cores).
-3. Baselines, on the same training drives: the steering regressor (5 epochs) and the
-   image-motion fit; like the shipped monitors, their thresholds and windows are then
-   calibrated on the nominal drives of seeds 200-207 (``anomon-forensics calibrate``).
+   nominal drives of seeds 100-103, and for SFAM also the dithered drives of seeds 110-113,
+   which the evaluation never sees); with ``--train-monitors`` that recipe is rerun here
+   first (about an hour on two cores).
+3. Baselines, each on its monitor's training drives: the steering regressor (5 epochs,
+   CFAM's) and the image-motion fit (SFAM's); like the shipped monitors, their thresholds
+   and windows are then calibrated on the nominal drives of seeds 200-207
+   (``anomon-forensics calibrate``).
 4. Runs ``anomon-forensics evaluate`` over the set, writes its folder to ``--out`` and the
    table to ``bench/results.md``.
 """
@@ -27,7 +29,13 @@ from pathlib import Path
 from anomon_forensics.baselines.motion import MotionOptions, train_motion
 from anomon_forensics.baselines.regressor import RegressorOptions, train_regressor
 from anomon_forensics.calibration import recalibrate
-from anomon_forensics.shipped import CFAM, SFAM, calibration_drives, training_drives
+from anomon_forensics.shipped import (
+    CFAM,
+    SFAM,
+    calibration_drives,
+    sfam_training_drives,
+    training_drives,
+)
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
@@ -66,17 +74,18 @@ def main() -> None:
     models.mkdir(exist_ok=True)
     shipped_data = ROOT / "bench" / "_data" / "shipped"
     training = training_drives(shipped_data)
+    sfam_training = sfam_training_drives(shipped_data)
     calibration = calibration_drives(shipped_data)
     cfam, sfam = CFAM, SFAM
     if args.train_monitors:
         cfam, sfam = models / "cfam.pt", models / "sfam.pt"
         recipe.train_cfam(training, cfam, recipe.CFAM_OPTIONS)
-        recipe.train_sfam(training, sfam, recipe.SFAM_OPTIONS)
+        recipe.train_sfam(sfam_training, sfam, recipe.SFAM_OPTIONS)
         for model in (cfam, sfam):
             recalibrate(model, calibration, model, echo=lambda line: None)
     regressor, motion = models / "regressor.pt", models / "motion.pt"
     train_regressor(training, regressor, RegressorOptions(quiet=True))
-    train_motion(training, motion, MotionOptions())
+    train_motion(sfam_training, motion, MotionOptions())
     for model in (regressor, motion):  # the same calibration drives as the monitors
         recalibrate(model, calibration, model, echo=lambda line: None)
     print(f"set and baselines ready in {time.perf_counter() - started:.0f} s", file=sys.stderr)
@@ -110,8 +119,9 @@ def main() -> None:
         f"Set: {nominal} nominal drives of 120 s (seeds {NOMINAL_SEEDS.start}-"
         f"{NOMINAL_SEEDS.stop - 1}) and {len(FAULT_SEEDS)} drives of 40 s for every fault "
         f"scenario (seeds {FAULT_SEEDS.start}-{FAULT_SEEDS.stop - 1}); monitors and baselines "
-        "trained on other nominal drives (seeds 100-103) and calibrated on others again (seeds "
-        "200-207). A fault counts as detected when an "
+        "trained on other nominal drives (seeds 100-103; SFAM and image motion also on the "
+        "dithered drives of seeds 110-113) and calibrated on others again (seeds 200-207). "
+        "A fault counts as detected when an "
         "alarm goes off inside its window or within 0.5 s after it; latency from the fault's "
         "onset; frame AUROC of the fault-window frames against every nominal frame. "
         '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n' + table

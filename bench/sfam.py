@@ -4,7 +4,8 @@
 
 For the ``fast`` and ``paper`` presets with random weights: frames per second of DSSIM curves
 over 15 candidates by the exact fast path (shared recurrent state, split gate convolutions)
-and by the naive path (the whole model once per candidate) in the same run, and the ratio.
+and by the naive path (the whole model once per candidate), timed in alternating rounds of
+one batch each: the ratio of their best rates, and the median and lowest ratio of a round.
 Then the time of stage-1 training steps (batch 16, with the ranking hinge's second pass), as
 seconds per 1,000 sequences.
 """
@@ -13,12 +14,33 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
+import numpy as np
 import torch
 
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
 from anomon_forensics.scoring.dssim import DssimScorer, naive_dssim_curves
 from anomon_forensics.scoring.ssim import ssim, ssim_candidates
+
+
+def paired(
+    fast: Callable[[], object], naive: Callable[[], object], batch: int, rounds: int
+) -> tuple[float, float, list[float]]:
+    """Frames per second of the fast and the naive path, timed in alternating rounds (one
+    batch each, after a warm-up) so that a disturbed stretch of this shared machine slows
+    both: the best rate of each, and the ratio fast/naive of every round."""
+    runs = (fast, naive)
+    for run in runs:
+        run()
+    seconds: list[list[float]] = [[], []]
+    for _ in range(rounds):
+        for run, times in zip(runs, seconds, strict=True):
+            start = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - start)
+    ratios = [n / f for f, n in zip(*seconds, strict=True)]
+    return batch / min(seconds[0]), batch / min(seconds[1]), ratios
 
 
 def rate(run: object, frames: int, batch: int, rounds: int = 3) -> float:
@@ -93,6 +115,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=32)
     parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--rounds", type=int, default=9, help="Paired rounds (paper: half).")
     args = parser.parse_args()
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU")
@@ -104,19 +127,16 @@ def main() -> None:
         actions = torch.rand(args.batch, 4) * 2 - 1
         target = torch.rand(args.batch, 3, config.height, config.width)
         scorer = DssimScorer(model, grid)
-        fast = rate(
+        fast, naive, ratios = paired(
             lambda s=scorer, f=frames, a=actions, t=target: s.curves(f, a, t),
-            args.frames,
-            args.batch,
-        )
-        naive = rate(
             lambda m=model, f=frames, a=actions, t=target: naive_dssim_curves(m, f, a, grid, t),
             args.batch,
-            args.batch,
+            args.rounds if preset == "fast" else max(3, args.rounds // 2),
         )
         print(
             f"{preset:>5} ({config.width}x{config.height}): fast {fast:7.1f} frames/s, naive "
-            f"{naive:7.1f} frames/s, fast/naive {fast / naive:5.1f}x"
+            f"{naive:7.1f} frames/s, fast/naive {fast / naive:5.1f}x (per round: median "
+            f"{np.median(ratios):.1f}x, lowest {min(ratios):.1f}x of {len(ratios)})"
         )
         if preset == "fast":
             print(fast_path_parts(scorer, frames, actions, target, args.frames))

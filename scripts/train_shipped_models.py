@@ -6,7 +6,11 @@ Recipe (deterministic for a given machine and torch build):
 - four nominal 120 s road drives from the simulator, seeds 100-103 (``SimConfig`` defaults,
   320x240 JPEG at 20 Hz, steering at 50 Hz, but gusts of 4.5 m/s instead of 2.5);
 - CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
-- SFAM: the fast preset (48x64), 8 stage-1 epochs of 3,000 random sequences each, no
+- SFAM: those four and four more (seeds 110-113, default weather) whose commands are
+  dithered (``SimConfig.dither=0.15``): on the controller's own drives the road's bends
+  foretell the steering, and the predictor learned to follow the bend rather than the
+  command, so it could not see a wheel stuck straight at a bend's entry;
+  the fast preset (48x64), 8 stage-1 epochs of 3,000 random sequences each, no
   adversarial epoch, batch 16, seed 0, every 4th frame (5 Hz), a copy penalty of 0.1
   instead of the paper's 0.5 (at 0.5 the predictions came out washed out and worse than
   copying the last frame), the ranking hinge of ``SfamTrainOptions`` and random past
@@ -26,7 +30,13 @@ import shutil
 from pathlib import Path
 
 from anomon_forensics.calibration import recalibrate
-from anomon_forensics.shipped import CFAM, SFAM, calibration_drives, training_drives
+from anomon_forensics.shipped import (
+    CFAM,
+    SFAM,
+    calibration_drives,
+    sfam_training_drives,
+    training_drives,
+)
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
@@ -56,7 +66,7 @@ def main() -> None:
             if name == "cfam":
                 train_cfam(training_drives(args.data), trained, CFAM_OPTIONS)
             else:
-                train_sfam(training_drives(args.data), trained, SFAM_OPTIONS)
+                train_sfam(sfam_training_drives(args.data), trained, SFAM_OPTIONS)
             shutil.copy(trained, shipped)
         record = recalibrate(shipped, calibration_drives(args.data), shipped)
         print(

@@ -183,6 +183,7 @@ def test_simulate_command_writes_log_and_truth(tmp_path: Path) -> None:
         ("--format", "zip", "--format"),
         ("--size", "big", "--size"),
         ("--environment", "moon", "--environment"),
+        ("--dither", "2", "--dither"),
     ],
 )
 def test_simulate_bad_options(tmp_path: Path, option: str, value: str, needle: str) -> None:
@@ -223,3 +224,36 @@ def test_crosswind_moves_the_vehicle_sideways_without_turning_it() -> None:
     assert pushed.yaw == calm.yaw == 0.0  # the wheels, and so the heading, do what was commanded
     assert pushed.y == pytest.approx(1.0)  # 2 m/s to the left for 0.5 s
     assert pushed.x == pytest.approx(calm.x)
+
+
+def test_dither_decouples_steering_from_the_road_and_is_still_executed(
+    drives: dict[str, Any], tmp_path: Path
+) -> None:
+    from anomon_forensics.simulate.dither import LIMIT
+
+    _, plain = drives["nominal"]
+    dithered = simulate(tmp_path / "d.mcap", SimConfig(seed=4, dither=0.15, **SMALL))
+    f, g = frames_of(plain), frames_of(dithered)
+    assert dithered["fault_intervals"] == []
+    np.testing.assert_array_equal(g["recorded"], g["executed"])  # the vehicle does as told
+    assert np.abs(g["recorded"]).max() <= LIMIT
+    np.testing.assert_array_equal(f["curvature"][:5], g["curvature"][:5])  # the same road
+    # The controller's commands follow the road's curvature; dithered ones much less.
+    follows = np.corrcoef(f["recorded"], f["curvature"])[0, 1]
+    assert follows > 0.8
+    assert np.corrcoef(g["recorded"], g["curvature"])[0, 1] < follows - 0.15
+    # Some stretches hold one constant command (a "set" segment), whatever the road does.
+    steady = np.abs(np.diff(g["recorded"])) < 1e-12
+    assert steady.mean() > 0.1
+
+
+def test_no_dither_is_the_controller_itself() -> None:
+    from anomon_forensics.simulate.dither import Dither
+
+    none = Dither(0.0, 60.0, seed=3)
+    assert [none.command(t, c) for t, c in [(0.0, 0.7), (1.0, -0.2)]] == [0.7, -0.2]
+    some = Dither(0.2, 60.0, seed=3)
+    commands = [some.command(t / 10, 0.05) for t in range(600)]
+    assert {s.mode for s in some.segments} == {"free", "offset", "set"}
+    assert max(abs(c) for c in commands) <= 0.25  # 0.05 offset by at most 0.2, or set to 0.2
+    assert 0.2 < np.mean([c == 0.05 for c in commands]) < 0.8  # left alone some of the time

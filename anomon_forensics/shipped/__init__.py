@@ -14,6 +14,11 @@ TRAINING_SEEDS = (100, 101, 102, 103)
 TRAINING_SECONDS = 120.0
 TRAINING_GUST_M_S = 4.5
 
+#: Extra drives for the shipped SFAM only: the simulator's default weather with dithered
+#: commands (``simulate/dither.py``), so that steering varies independently of the road.
+SFAM_DITHER_SEEDS = (110, 111, 112, 113)
+SFAM_DITHER = 0.15
+
 #: Separate nominal drives (``SimConfig`` defaults) the shipped monitors' thresholds and
 #: trigger windows are calibrated on (``anomon-forensics calibrate``).
 CALIBRATION_SEEDS = tuple(range(200, 208))
@@ -41,6 +46,18 @@ def training_drives(folder: Path) -> list[Path]:
     return _simulated(
         folder, name, TRAINING_SEEDS, seconds=TRAINING_SECONDS, gust=TRAINING_GUST_M_S
     )
+
+
+def sfam_training_drives(folder: Path) -> list[Path]:
+    """The drives the shipped SFAM is trained on: CFAM's, and as many dithered ones."""
+    dithered = _simulated(
+        folder,
+        f"train{{seed}}_dither{SFAM_DITHER:g}",
+        SFAM_DITHER_SEEDS,
+        seconds=TRAINING_SECONDS,
+        dither=SFAM_DITHER,
+    )
+    return training_drives(folder) + dithered
 
 
 def calibration_drives(folder: Path) -> list[Path]:

@@ -17,6 +17,7 @@ import numpy as np
 from anomon_forensics.errors import UsageError
 from anomon_forensics.writers import LogWriter, stamp
 
+from .dither import Dither
 from .render import CameraConfig, Renderer, random_look
 from .road import Road, RoadConfig, generate_road
 from .scenarios import SCENARIOS, Faults, FaultSet, parse_scenario, place_fault
@@ -83,6 +84,9 @@ class SimConfig:
     disturbance: float = 0.3
     #: Peak sideways speed of the occasional gusts, m/s (0 turns them off).
     gust: float = 2.5
+    #: Largest random offset of the controller's commands while they are dithered (0: no
+    #: dither); see ``dither.py``. Recorded and executed alike: nominal for SFAM, not CFAM.
+    dither: float = 0.0
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -98,6 +102,8 @@ class SimConfig:
             raise UsageError("rates must be positive")
         if self.width < 16 or self.height < 16:
             raise UsageError("the image must be at least 16x16")
+        if not 0.0 <= self.dither <= 1.0:
+            raise UsageError("--dither must be between 0 and 1")
 
 
 @dataclass
@@ -319,6 +325,7 @@ def _run(
                 value += config.gust * strength * math.sin(math.pi * (at - start) / 1.2) ** 2
         return value
 
+    dither = Dither(config.dither, config.seconds, config.seed)
     now = 0.0
     published = 0.0
     executed = 0.0
@@ -334,7 +341,7 @@ def _run(
         faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)
         stamp_ns = T0_NS + round(t * 1e9)
         if kind == "steering":
-            good = controller.command(state, road, vehicle)
+            good = dither.command(t, controller.command(state, road, vehicle))
             published = faults.controller_output(t, good)
             executed = faults.actuator(t, published)
             message = {
