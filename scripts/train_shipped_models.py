@@ -10,7 +10,7 @@ Recipe (deterministic for a given machine and torch build):
   dithered (``SimConfig.dither=0.15``): on the controller's own drives the road's bends
   foretell the steering, and the predictor learned to follow the bend rather than the
   command, so it could not see a wheel stuck straight at a bend's entry;
-  the fast preset (48x64), 8 stage-1 epochs of 3,000 random sequences each, no
+  the fast preset (48x64), 12 stage-1 epochs of 3,000 random sequences each (28 minutes), no
   adversarial epoch, batch 16, seed 0, every 4th frame (5 Hz), a copy penalty of 0.1
   instead of the paper's 0.5 (at 0.5 the predictions came out washed out and worse than
   copying the last frame), the ranking hinge of ``SfamTrainOptions`` and random past
@@ -43,7 +43,7 @@ from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast",
-    epochs=8,
+    epochs=12,
     adversarial_epochs=0,
     stride=4,
     copy_penalty=0.1,
