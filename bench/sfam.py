@@ -1,6 +1,6 @@
 """SFAM speed: DSSIM-curve frames per second (fast vs naive, M = 15) and training time.
 
-    python bench/sfam.py [--frames 32] [--batch 8]
+    python bench/sfam.py [--frames 32] [--batch 8] [--rounds 9]
 
 For the ``fast`` and ``paper`` presets with random weights: frames per second of DSSIM curves
 over 15 candidates by the exact fast path (shared recurrent state, split gate convolutions)

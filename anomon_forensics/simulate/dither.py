@@ -3,8 +3,9 @@
 A deterministic controller's command is a function of what the camera sees, so a predictor
 trained on its drives can foresee the vehicle's motion from the road alone and ignore the
 command; SFAM must not learn that, or it cannot tell a stuck wheel from a good one. Dither
-breaks the link: every 0.8-2.5 s the controller's command is left alone, offset by a random
-amount, or held where it was. The vehicle still does exactly what the log records, so a
+breaks the link: every 0.6-2 s the controller's command is left alone, offset by a random
+amount, or replaced by a random constant (a straight wheel on a bend, a turn on a straight),
+and kept within ``LIMIT``. The vehicle still does exactly what the log records, so a
 dithered drive is nominal for SFAM; it is not for CFAM, whose nominal is the controller's own.
 """
 
@@ -36,7 +37,6 @@ class Dither:
     def __init__(self, size: float, seconds: float, seed: int) -> None:
         # Its own generator, so that a drive without dither is the same as before it existed.
         rng = np.random.default_rng([seed, 0xD1])
-        self.size = size
         self.segments: list[Segment] = []
         at = 0.0
         names, weights = list(MODES), np.array(list(MODES.values()))
