@@ -661,6 +661,9 @@ def demo_command(
 
 def main() -> None:
     """Console entry point: usage errors also become one line on stderr and exit code 2."""
+    from .allocator import keep_freed_memory
+
+    keep_freed_memory()
     try:
         code = app(standalone_mode=False)
     except typer.Abort:

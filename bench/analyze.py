@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.analysis import AnalyzeOptions, analyze_drive, sfam_stride
 from anomon_forensics.drive import open_drive
 from anomon_forensics.report.render import write_report
@@ -34,6 +35,7 @@ def main() -> None:
     parser.add_argument("--cfam", type=Path, default=CFAM)
     parser.add_argument("--sfam", type=Path, default=SFAM)
     args = parser.parse_args()
+    keep_freed_memory()  # as the command line does
     DATA.mkdir(exist_ok=True)
     log = DATA / f"analyze_{args.minutes:g}min.mcap"
     if not log.exists():

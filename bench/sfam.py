@@ -1,6 +1,6 @@
 """SFAM speed: DSSIM-curve frames per second (fast vs naive, M = 15) and training time.
 
-    python bench/sfam.py [--frames 32] [--batch 8] [--rounds 9]
+    python bench/sfam.py [--frames 32] [--batch 8] [--rounds 9] [--default-malloc]
 
 For the ``fast`` and ``paper`` presets with random weights: frames per second of DSSIM curves
 over 15 candidates by the exact fast path (shared recurrent state, split gate convolutions)
@@ -8,6 +8,10 @@ and by the naive path (the whole model once per candidate), timed in alternating
 one batch each: the ratio of their best rates, and the median and lowest ratio of a round.
 Then the time of stage-1 training steps (batch 16, with the ranking hinge's second pass), as
 seconds per 1,000 sequences.
+
+Like the command line, it first tunes glibc's malloc to keep freed memory
+(``anomon_forensics.allocator``); ``--default-malloc`` leaves the allocator as it is, to see
+what that setting is worth (run both, the machine is shared).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
 from anomon_forensics.scoring.dssim import DssimScorer, naive_dssim_curves
 from anomon_forensics.scoring.ssim import ssim, ssim_candidates
@@ -116,9 +121,14 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=32)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--rounds", type=int, default=9, help="Paired rounds (paper: half).")
+    parser.add_argument("--default-malloc", action="store_true", help="Leave malloc untuned.")
     args = parser.parse_args()
+    tuned = not args.default_malloc and keep_freed_memory()
     torch.manual_seed(0)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU, malloc "
+        + ("keeping freed memory (as the CLI)" if tuned else "as the system sets it")
+    )
     grid = torch.linspace(-1, 1, 15)
     for preset in ("fast", "paper"):
         config = SfamConfig.preset(preset)

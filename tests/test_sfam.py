@@ -99,7 +99,7 @@ def test_fast_dssim_curves_equal_the_naive_path(preset: str, scale: float) -> No
     # The split observed steps reach the model's own recurrent state.
     with torch.no_grad():
         reference, _ = model.observe(frames, actions)
-    split = scorer.observe(frames, actions)
+    split = scorer.observe(frames, actions).in_model_layout()
     for mine, theirs in zip(
         split.r + split.c + split.e, reference.r + reference.c + reference.e, strict=False
     ):

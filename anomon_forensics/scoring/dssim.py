@@ -9,14 +9,16 @@ computed once per model. The observed steps use the same split: the part over th
 upper layer is computed at the upper layer's resolution, and the first step, whose ``E``,
 ``R`` and cells are zero, needs only that part. That part is computed one output phase
 (every other row and column) at a time and the LSTM update follows on the phase, so the wide
-gate tensors are never interleaved; each layer's ``R`` is written inside a zero border that
-the next layer's windows read without a padded copy. The hard sigmoid's ``0.2 x + 0.5`` is
-folded into the gate weights, so each gate costs one clamp; the real next frame's SSIM
-statistics are filtered once per frame, not once per candidate.
+gate tensors are never interleaved; the shared part and the cells are kept split by phase, so
+every elementwise step reads contiguous memory. Each layer's ``R`` is written inside a zero
+border that the next layer's windows read without a padded copy. The hard sigmoid's
+``0.2 x + 0.5`` is folded into the gate weights, so each gate costs one clamp; the real next
+frame's SSIM statistics are filtered once per frame, not once per candidate.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import cast
 
@@ -48,6 +50,38 @@ def _phase_kernels(weight: Tensor) -> Tensor:
         kernels.append(torch.stack([r[..., 0], r[..., 1] + r[..., 2]], dim=3))
         kernels.append(torch.stack([r[..., 0] + r[..., 1], r[..., 2]], dim=3))
     return torch.stack(kernels)
+
+
+def split_phases(x: Tensor) -> Tensor:
+    """``(N, C, h, w)`` -> its four output phases (every other row and column), contiguous,
+    ``(N, 4, C, h/2, w/2)`` in phase order (0,0), (0,1), (1,0), (1,1)."""
+    n, c, h, w = x.shape
+    grid = x.reshape(n, c, h // 2, 2, w // 2, 2)
+    return grid.permute(0, 3, 5, 1, 2, 4).reshape(n, 4, c, h // 2, w // 2)
+
+
+def merge_phases(x: Tensor) -> Tensor:
+    """The inverse of :func:`split_phases`: ``(N, 4, C, h/2, w/2)`` -> ``(N, C, h, w)``."""
+    n, _, c, half_h, half_w = x.shape
+    grid = x.reshape(n, 2, 2, c, half_h, half_w)
+    return grid.permute(0, 3, 4, 1, 5, 2).reshape(n, c, 2 * half_h, 2 * half_w)
+
+
+@dataclass
+class PhaseState:
+    """The recurrent state as the fast path keeps it: ``r`` and ``e`` as in
+    :class:`PredNetState`; the cells of the layers below the top split by output phase,
+    ``(B, 4, R_l, h_l/2, w_l/2)`` (:func:`split_phases`), the top layer's ``(B, R, h, w)``.
+    The LSTM updates then read and write their cell phases contiguously."""
+
+    r: list[Tensor]
+    c: list[Tensor]
+    e: list[Tensor]
+
+    def in_model_layout(self) -> PredNetState:
+        """The same state as :meth:`PredNet.observe` lays it out."""
+        cells = [merge_phases(c) for c in self.c[:-1]] + self.c[-1:]
+        return PredNetState(r=self.r, c=cells, e=self.e)
 
 
 @dataclass
@@ -123,52 +157,81 @@ class DssimScorer:
     ) -> tuple[Tensor, Tensor]:
         """One ConvLSTM update of ``layer`` for ``M`` candidates of each of ``B`` frames.
 
-        ``shared: (B, 4R, h, w)``: the gate pre-activations' part over ``[E_l, R_l]`` plus the
-        bias; ``cell: (B, R, h, w)`` or None (zero); ``upper: (B M, C, h/2 + 2, w/2 + 2)``, the
-        upper layer's new ``R`` with a zero border, or at the top ``u: (B, M)`` the commands.
-        Returns the new ``R`` with a zero border, ``(B M, R, h + 2, w + 2)`` (the next layer
-        reads its windows without a padded copy), and the new cell ``(B M, R, h, w)``.
+        At the top layer ``shared: (B, 4R, h, w)`` is the gate pre-activations' part over
+        ``[E_l, R_l]`` plus the bias, ``cell: (B, R, h, w)`` or None (zero) and ``u: (B, M)``
+        the commands. Below it both are split by output phase, ``shared: (B, 4, 4R, h/2, w/2)``
+        and ``cell: (B, 4, R, h/2, w/2)``, and ``upper: (B M, C, h/2 + 2, w/2 + 2)`` is the
+        upper layer's new ``R`` with a zero border. Returns the new ``R`` with a zero border,
+        ``(B M, R, h + 2, w + 2)`` (the next layer reads its windows without a padded copy),
+        and the new cell in the layout of ``cell``, with ``B M`` rows.
 
         Below the top, the convolution over ``up(upper)`` is computed at ``upper``'s
         resolution, one output phase (every other row and column) at a time, and the LSTM
         update runs on that phase right away: the wide gate tensors are never interleaved,
-        only the four times narrower ``R`` and cell."""
-        units, h, w = shared.shape[1] // 4, shared.shape[2], shared.shape[3]
+        only the four times narrower ``R``; the phase-split ``shared`` and cells keep every
+        elementwise operation on contiguous memory."""
+        units = shared.shape[-3] // 4
         if upper is None:
             assert u is not None
+            h, w = shared.shape[-2:]
             r_out = shared.new_zeros(u.numel(), units, h + 2, w + 2)  # (B M, R, h + 2, w + 2)
-            inner = r_out[:, :, 1:-1, 1:-1]
             gates = u[:, :, None, None, None] * self.command_map + shared[:, None]
             r, c = self._lstm_update(gates, None if cell is None else cell[:, None], keep_cell)
-            inner.copy_(r.flatten(0, 1))
+            r_out[:, :, 1:-1, 1:-1] = r.flatten(0, 1)
             return r_out, c.flatten(0, 1)
-        phases = self.splits[layer].down_phases
-        assert phases is not None
-        batch, rows = shared.shape[0], upper.shape[0]
-        r_out = shared.new_zeros(rows, units, h + 2, w + 2)
+        rows = upper.shape[0]
+        half_h, half_w = shared.shape[-2:]
+        r_out = shared.new_zeros(rows, units, 2 * half_h + 2, 2 * half_w + 2)
         inner = r_out[:, :, 1:-1, 1:-1]
-        c_out = shared.new_empty(rows, units, h, w) if keep_cell else inner
-        for phase, kernel in enumerate(phases):
-            a, b = divmod(phase, 2)  # phase a sees input rows (-1, 0) when 0, (0, +1) when 1
-            window = upper[:, :, a : a + h // 2 + 1, b : b + w // 2 + 1]
-            gates = F.conv2d(window, kernel).unflatten(0, (batch, -1))  # (B, M, 4R, h, w)
-            gates += shared[:, None, :, a::2, b::2]
-            part = None if cell is None else cell[:, None, :, a::2, b::2]
+        c_out = shared.new_empty(rows, 4, units, half_h, half_w) if keep_cell else None
+        for phase, gates in enumerate(self._phase_gates(layer, upper, shared)):
+            a, b = divmod(phase, 2)
+            part = None if cell is None else cell[:, None, phase]
             r, c = self._lstm_update(gates, part, keep_cell)
             inner[:, :, a::2, b::2] = r.flatten(0, 1)
-            if keep_cell:
-                c_out[:, :, a::2, b::2] = c.flatten(0, 1)
-        return r_out, c_out
+            if c_out is not None:
+                c_out[:, phase] = c.flatten(0, 1)
+        return r_out, inner if c_out is None else c_out
 
-    def _shared(self, layer: int, state: PredNetState | None, like: Tensor) -> Tensor:
-        """The gate pre-activations' part over ``[E_l, R_l]`` plus the bias, ``(B, 4R, h, w)``;
-        from a zero state only the bias."""
+    def _phase_gates(self, layer: int, upper: Tensor, shared: Tensor) -> Iterator[Tensor]:
+        """The gate pre-activations of each output phase in turn, contiguous,
+        ``(B, M, 4R, h/2, w/2)``: the part over ``up(upper)``, from ``upper: (B M, C, h/2 + 2,
+        w/2 + 2)`` with its border, plus the phase's ``shared: (B, 4, 4R, h/2, w/2)``.
+
+        Phase ``(a, b)`` applies its 2x2 kernel to the window from row ``a``, column ``b``.
+        All four kernels in one convolution over the whole bordered input give each phase's
+        output from row ``a``, column ``b`` on: a row and a column more than the windows need,
+        but no copies of the windows, which is worth it while that is under a tenth more."""
+        phases = self.splits[layer].down_phases
+        assert phases is not None
+        batch, (half_h, half_w) = shared.shape[0], shared.shape[-2:]
+        if (half_h + 1) * (half_w + 1) < 1.1 * half_h * half_w:
+            stacked = F.conv2d(upper, phases.flatten(0, 1)).unflatten(0, (batch, -1))
+            for phase, part in enumerate(stacked.chunk(4, dim=2)):
+                a, b = divmod(phase, 2)
+                yield part[..., a : a + half_h, b : b + half_w] + shared[:, None, phase]
+            return
+        for phase, kernel in enumerate(phases):
+            a, b = divmod(phase, 2)
+            window = upper[:, :, a : a + half_h + 1, b : b + half_w + 1]
+            gates = F.conv2d(window, kernel).unflatten(0, (batch, -1))
+            yield gates.add_(shared[:, None, phase])
+
+    def _shared(self, layer: int, state: PhaseState | None, like: Tensor) -> Tensor:
+        """The gate pre-activations' part over ``[E_l, R_l]`` plus the bias: ``(B, 4R, h, w)``
+        at the top layer, split by output phase below it, ``(B, 4, 4R, h/2, w/2)``; from a
+        zero state only the bias."""
         split = self.splits[layer]
+        top = layer == self.model.config.layers - 1
+        h, w = self.model.config.size_at(layer)
         if state is None:
-            h, w = self.model.config.size_at(layer)
-            return split.bias[None, :, None, None].expand(like.shape[0], -1, h, w)
+            units = split.bias.numel()
+            if top:
+                return split.bias[:, None, None].expand(like.shape[0], units, h, w)
+            return split.bias[:, None, None].expand(like.shape[0], 4, units, h // 2, w // 2)
         inputs = torch.cat([state.e[layer], state.r[layer]], dim=1)
-        return F.conv2d(inputs, split.shared_weight, split.bias, padding=1)
+        shared = F.conv2d(inputs, split.shared_weight, split.bias, padding=1)
+        return shared if top else split_phases(shared)
 
     @torch.inference_mode()
     def predictions(self, frames: Tensor, actions: Tensor) -> Tensor:
@@ -176,10 +239,10 @@ class DssimScorer:
         candidate, ``(B, M, 3, H, W)``."""
         return self._last_pass(self.observe(frames, actions))
 
-    def observe(self, frames: Tensor, actions: Tensor) -> PredNetState:
+    def observe(self, frames: Tensor, actions: Tensor) -> PhaseState:
         """:meth:`PredNet.observe` (the same numbers) through the split convolutions."""
         count = self.model.config.layers
-        state: PredNetState | None = None
+        state: PhaseState | None = None
         for step in range(frames.shape[1]):
             r_new: list[Tensor] = [torch.empty(0)] * count
             c_new: list[Tensor] = [torch.empty(0)] * count
@@ -191,11 +254,11 @@ class DssimScorer:
                 upper, c_new[layer] = self._update(layer, shared, cell, upper, u)
                 r_new[layer] = upper[:, :, 1:-1, 1:-1]
             errors, _ = self.model.bottom_up(r_new, frames[:, step])
-            state = PredNetState(r=r_new, c=c_new, e=errors)
+            state = PhaseState(r=r_new, c=c_new, e=errors)
         assert state is not None
         return state
 
-    def _last_pass(self, state: PredNetState) -> Tensor:
+    def _last_pass(self, state: PhaseState) -> Tensor:
         """The top-down pass under every candidate from the shared ``state``: the predicted
         frames ``(B, M, 3, H, W)``."""
         batch = state.r[0].shape[0]
