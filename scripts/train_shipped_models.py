@@ -29,6 +29,7 @@ import argparse
 import shutil
 from pathlib import Path
 
+from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.calibration import recalibrate
 from anomon_forensics.shipped import (
     CFAM,
@@ -58,6 +59,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("cfam", "sfam"))
     parser.add_argument("--calibrate-only", action="store_true")
     args = parser.parse_args()
+    keep_freed_memory()  # as the command line does
     for name, shipped in (("cfam", CFAM), ("sfam", SFAM)):
         if args.only not in (None, name):
             continue
