@@ -82,17 +82,22 @@ def fast_path_parts(
 
 
 @torch.inference_mode()
-def building_blocks(config: SfamConfig, batch: int) -> str:
-    """Two blocks of the fast path next to what they replace, same run: 2x2 max pooling by
-    strided maxima vs ``F.max_pool2d`` (layer 0's targets), and SSIM filtering by banded
-    matrix products vs depthwise convolutions (15 candidates' statistics)."""
+def building_blocks(scorer: DssimScorer, batch: int) -> str:
+    """Blocks of the fast path next to what they replace, same run: 2x2 max pooling by
+    strided maxima vs ``F.max_pool2d`` (layer 0's targets); SSIM filtering by banded matrix
+    products vs depthwise convolutions (15 candidates' statistics); adding the shared gate
+    part to a phase's per-candidate gates from the phase-split copy vs through a stride-2
+    view (layer 1); and layer 0's four phase convolutions as one over the bordered input vs
+    four over copied windows."""
     import torch.nn.functional as F
 
     from anomon_forensics.models.sfam import max_pool2x2
+    from anomon_forensics.scoring.dssim import split_phases
     from anomon_forensics.scoring.ssim import _blur, gaussian_window
 
+    config, grid = scorer.model.config, scorer.grid.numel()
     pooled = torch.rand(batch, config.channels[1], config.height, config.width)
-    stats = torch.rand(batch * 15, 9, config.height, config.width)
+    stats = torch.rand(batch * grid, 9, config.height, config.width)
     window = gaussian_window()
     taps = window.numel()
     horizontal = window.reshape(1, 1, 1, taps).expand(9, 1, 1, taps)
@@ -100,6 +105,25 @@ def building_blocks(config: SfamConfig, batch: int) -> str:
 
     def depthwise() -> torch.Tensor:
         return F.conv2d(F.conv2d(stats, horizontal, groups=9), vertical, groups=9)
+
+    (h1, w1), units = config.size_at(1), config.channels[1]
+    shared1 = torch.rand(batch, 4 * units, h1, w1)
+    split1 = split_phases(shared1)
+    gates = torch.rand(batch, grid, 4 * units, h1 // 2, w1 // 2)
+
+    (h0, w0), units0 = config.size_at(0), config.channels[0]
+    upper = torch.rand(batch * grid, units, h1 + 2, w1 + 2)
+    shared0 = torch.rand(batch, 4, 4 * units0, h0 // 2, w0 // 2)
+    phases = scorer.splits[0].down_phases
+    assert phases is not None
+
+    def windows() -> list[torch.Tensor]:
+        out = []
+        for phase, kernel in enumerate(phases):
+            a, b = divmod(phase, 2)
+            part = F.conv2d(upper[:, :, a : a + h1 + 1, b : b + w1 + 1], kernel)
+            out.append(part.unflatten(0, (batch, -1)).add_(shared0[:, None, phase]))
+        return out
 
     rates = {
         "max pooling": (
@@ -109,6 +133,14 @@ def building_blocks(config: SfamConfig, batch: int) -> str:
         "SSIM filtering": (
             rate(lambda: _blur(stats, window), batch, batch),
             rate(depthwise, batch, batch),
+        ),
+        "phase-split add": (
+            rate(lambda: gates.add_(split1[:, None, 0]), batch, batch),
+            rate(lambda: gates.add_(shared1[:, None, :, 0::2, 0::2]), batch, batch),
+        ),
+        "layer 0 in one convolution": (
+            rate(lambda: list(scorer._phase_gates(0, upper, shared0)), batch, batch),
+            rate(windows, batch, batch),
         ),
     }
     return "       blocks vs what they replace: " + ", ".join(
@@ -150,7 +182,7 @@ def main() -> None:
         )
         if preset == "fast":
             print(fast_path_parts(scorer, frames, actions, target, args.frames))
-            print(building_blocks(config, args.batch))
+            print(building_blocks(scorer, args.batch))
         model.train()
         optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
         batch = torch.rand(16, 4, 3, config.height, config.width)

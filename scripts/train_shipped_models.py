@@ -10,13 +10,14 @@ Recipe (deterministic for a given machine and torch build):
   dithered (``SimConfig.dither=0.15``): on the controller's own drives the road's bends
   foretell the steering, and the predictor learned to follow the bend rather than the
   command, so it could not see a wheel stuck straight at a bend's entry;
-  the fast preset (48x64), 12 stage-1 epochs of 3,000 random sequences each (28 minutes), no
+  the fast preset (48x64), 9 stage-1 epochs of 3,000 random sequences each (15 minutes), no
   adversarial epoch, batch 16, seed 0, every 4th frame (5 Hz), a copy penalty of 0.1
   instead of the paper's 0.5 (at 0.5 the predictions came out washed out and worse than
   copying the last frame), the ranking hinge of ``SfamTrainOptions`` and random past
   commands in every training sequence (``history_noise=1.0``: with the recorded past commands
   the ranking was won by agreeing with them, and the monitor then agreed with a faulty
-  actuator's commands too); the epoch with the best held-back median deviation is kept;
+  actuator's commands too); the epoch with the best held-back median deviation is kept
+  (a 12-epoch run kept its 9th, which is this recipe's last: the same weights);
 - then both thresholds and trigger windows are calibrated again on eight other nominal 120 s
   drives, seeds 200-207 with the simulator's default weather (``anomon-forensics calibrate``):
   the held-back end of the training drives gives thresholds too low for unseen drives.
@@ -44,7 +45,7 @@ from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 CFAM_OPTIONS = CfamTrainOptions(epochs=5)
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast",
-    epochs=12,
+    epochs=9,
     adversarial_epochs=0,
     stride=4,
     copy_penalty=0.1,

@@ -99,8 +99,9 @@ class _SplitConv:
 class DssimScorer:
     """DSSIM curves of one PredNet over a grid of normalised commands ``(M,)``."""
 
-    #: Frames scored together (8 was fastest per frame on a 2-core CPU for the fast preset).
-    CHUNK = 8
+    #: Frame pixels scored together on a CPU: 8 frames of the fast preset (48x64), 1 of the
+    #: paper preset (120x160); each was the fastest per frame for its preset on a 2-core CPU.
+    CHUNK_PIXELS = 8 * 48 * 64
 
     def __init__(self, model: PredNet, grid: Tensor) -> None:
         self.model = model.eval()
@@ -275,9 +276,12 @@ class DssimScorer:
     def curves(self, frames: Tensor, actions: Tensor, target: Tensor) -> Tensor:
         """DSSIM ``(B, M)`` of every candidate's prediction against ``target: (B, 3, H, W)``.
 
-        On a CPU frames go through in chunks of :attr:`CHUNK`: the per-candidate tensors of a
-        larger batch outgrow the caches, and the whole pass gets slower per frame."""
-        chunk = self.CHUNK if frames.device.type == "cpu" else max(1, frames.shape[0])
+        On a CPU frames go through in chunks of :attr:`CHUNK_PIXELS`: the per-candidate
+        tensors of a larger batch outgrow the caches, and the whole pass gets slower per
+        frame."""
+        chunk = max(1, frames.shape[0])
+        if frames.device.type == "cpu":
+            chunk = max(1, self.CHUNK_PIXELS // (frames.shape[-2] * frames.shape[-1]))
         out = []
         for start in range(0, frames.shape[0], chunk):
             part = slice(start, start + chunk)
