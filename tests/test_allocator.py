@@ -1,9 +1,8 @@
+import platform
 import subprocess
 import sys
 
 import pytest
-
-from anomon_forensics.allocator import keep_freed_memory
 
 # Page faults while SFAM's fast path scores two batches after a warm-up one.
 SCORING = """
@@ -33,9 +32,7 @@ def page_faults(setting: str) -> int:
     return int(done.stdout)
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc only")
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")
 def test_kept_memory_spares_the_scorer_most_page_faults() -> None:
-    if not keep_freed_memory():
-        pytest.skip("the C library is not glibc")
     # Untuned, glibc hands the scorer's freed blocks back and maps them in afresh.
     assert page_faults("tuned") * 4 < page_faults("default")

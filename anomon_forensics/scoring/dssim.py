@@ -224,8 +224,8 @@ class DssimScorer:
         zero state only the bias."""
         split = self.splits[layer]
         top = layer == self.model.config.layers - 1
-        h, w = self.model.config.size_at(layer)
         if state is None:
+            h, w = self.model.config.size_at(layer)
             units = split.bias.numel()
             if top:
                 return split.bias[:, None, None].expand(like.shape[0], units, h, w)
