@@ -8,20 +8,22 @@ on the frame it validates. Only per-frame scalars and the curves (frames x N flo
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from .detect import trigger, window_at, window_interval_ns
+from .detect import stored_estimate, stored_rule, stored_sensor_norm
 from .drive import Drive, FramePlan, open_drive
 from .errors import UsageError
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
+from .triggers import TriggerRule
 
 HISTORY = 4
 
@@ -29,17 +31,19 @@ HISTORY = 4
 @dataclass
 class MonitorResult:
     """One monitor over one drive. Arrays are ``(F,)`` except ``curves (F, N)`` and
-    ``grid (N,)``; unscored frames hold NaN (and False)."""
+    ``grid (N,)``; unscored frames hold NaN (and False). ``rule`` triggers on the deviation."""
 
     name: str
     grid: npt.NDArray[np.float64]
     curves: npt.NDArray[np.float32]
     best: npt.NDArray[np.float64]
     deviation: npt.NDArray[np.float64]
-    threshold: float
-    k: int
-    n: int
+    rule: TriggerRule
     model: dict[str, Any]
+
+    @property
+    def threshold(self) -> float:
+        return self.rule.reference
 
     @property
     def scored(self) -> npt.NDArray[np.bool_]:
@@ -47,11 +51,56 @@ class MonitorResult:
 
     @property
     def anomalous(self) -> npt.NDArray[np.bool_]:
-        return np.nan_to_num(self.deviation, nan=0.0) > self.threshold
+        return self.rule.anomalous(self.deviation)
 
     @property
     def trigger(self) -> npt.NDArray[np.bool_]:
-        return trigger(self.anomalous, self.k, self.n)
+        return self.rule.fires(self.deviation)
+
+    def onset(self, alarm: int) -> int:
+        return self.rule.onset(self.deviation, alarm)
+
+
+@dataclass
+class SensorPart:
+    """The sensor-health score ``(F,)`` of one monitor's curves and its trigger."""
+
+    monitor: str
+    score: npt.NDArray[np.float64]
+    rule: TriggerRule
+
+
+@dataclass
+class SensorChannel:
+    """The sensor-health channel: every monitor's part, alarming when any part does.
+    ``deviation (F,)`` is the largest part's score over its reference (1.0: the threshold)."""
+
+    parts: list[SensorPart]
+    name: str = "sensor"
+    threshold: float = 1.0
+
+    @property
+    def deviation(self) -> npt.NDArray[np.float64]:
+        ratios = np.stack([p.score / p.rule.reference for p in self.parts])
+        finite = np.isfinite(ratios)
+        best = np.where(finite, ratios, -np.inf).max(axis=0)
+        return np.where(finite.any(axis=0), best, np.nan)
+
+    @property
+    def scored(self) -> npt.NDArray[np.bool_]:
+        return np.isfinite(self.deviation)
+
+    @property
+    def anomalous(self) -> npt.NDArray[np.bool_]:
+        return np.logical_or.reduce([p.rule.anomalous(p.score) for p in self.parts])
+
+    @property
+    def trigger(self) -> npt.NDArray[np.bool_]:
+        return np.logical_or.reduce([p.rule.fires(p.score) for p in self.parts])
+
+    def onset(self, alarm: int) -> int:
+        fired = [p for p in self.parts if p.rule.fires(p.score[: alarm + 1])[alarm]]
+        return min(p.rule.onset(p.score, alarm) for p in fired or self.parts)
 
 
 @dataclass
@@ -92,6 +141,8 @@ class Analysis:
     plan: FramePlan
     monitors: dict[str, MonitorResult]
     incidents: list[Incident]
+    #: The sensor-health channel (None: no monitor of this analysis has one).
+    sensor: SensorChannel | None = None
     warnings: list[str] = field(default_factory=list)
     #: The frame interval the log was resampled to for the models (None: not resampled).
     resampled_to_ns: int | None = None
@@ -104,6 +155,13 @@ class Analysis:
     def frame_interval_ns(self) -> int:
         """The spacing of the scored frames: the resampled interval, else the log's own."""
         return self.resampled_to_ns or self.plan.quality.median_frame_interval_ns
+
+    def channels(self) -> dict[str, MonitorResult | SensorChannel]:
+        """Every channel that can raise an alarm: the monitors' deviations, then sensor."""
+        out: dict[str, MonitorResult | SensorChannel] = dict(self.monitors)
+        if self.sensor is not None:
+            out["sensor"] = self.sensor
+        return out
 
     @property
     def t_s(self) -> npt.NDArray[np.float64]:
@@ -120,7 +178,11 @@ class AnalyzeOptions:
     batch_size: int = 64
     cfam_threshold: float | None = None
     sfam_threshold: float | None = None
+    #: The sensor score's reference (a robust z-score) for every monitor's sensor part.
+    sensor_threshold: float | None = None
     window: tuple[int, int] | None = None
+    #: Trigger rule for every channel (None: each model's own, ``cusum`` for current files).
+    trigger: str | None = None
 
     def drive_options(self) -> dict[str, Any]:
         return {
@@ -189,21 +251,60 @@ def analyze_drive(
         monitors = _score(drive, cfam, sfam, options, on_batch, timings)
         warnings = drive.warnings
     stride = sfam_stride(cfam, sfam) if sfam is not None else 1
-    analysis = Analysis(path, plan, monitors, [], warnings, resample, stride, timings)
+    analysis = Analysis(path, plan, monitors, [], None, warnings, resample, stride, timings)
+    interval = analysis.frame_interval_ns
     for result in monitors.values():
-        if options.window is not None:
-            result.k, result.n = options.window
-        else:  # the stored window spans the same time at this frame rate
-            calibrated_ns = window_interval_ns(result.model)
-            result.k, result.n = window_at(
-                result.k, result.n, calibrated_ns, analysis.frame_interval_ns
-            )
-    if options.cfam_threshold is not None and "cfam" in monitors:
-        monitors["cfam"].threshold = options.cfam_threshold
-    if options.sfam_threshold is not None and "sfam" in monitors:
-        monitors["sfam"].threshold = options.sfam_threshold
+        result.rule = _rule_for(result, options, interval)
+    analysis.sensor = _sensor_channel(monitors, options, interval, stride)
     analysis.incidents = find_incidents(analysis)
     return analysis
+
+
+def _rule_for(result: MonitorResult, options: AnalyzeOptions, interval_ns: int) -> TriggerRule:
+    """The monitor's stored rule at this frame interval, with the command line's overrides:
+    ``--window`` asks for the k-of-n rule with that window, a threshold sets the reference."""
+    rule_name = "k-of-n" if options.window is not None else options.trigger
+    rule = stored_rule(result.model, "deviation", rule_name)
+    if rule is None:
+        raise UsageError(f"the {result.name.upper()} model has no {rule_name} trigger")
+    rule = rule.at_interval(interval_ns)
+    if options.window is not None:
+        k, n = options.window
+        rule = replace(rule, k=k, n=n)
+    override = {"cfam": options.cfam_threshold, "sfam": options.sfam_threshold}[result.name]
+    return rule if override is None else replace(rule, reference=override)
+
+
+def _sensor_channel(
+    monitors: dict[str, MonitorResult], options: AnalyzeOptions, interval_ns: int, stride: int
+) -> SensorChannel | None:
+    parts = []
+    rule_name = "k-of-n" if options.window is not None else options.trigger
+    for name, result in monitors.items():
+        norm = stored_sensor_norm(result.model)
+        rule = stored_rule(result.model, "sensor", rule_name)
+        if norm is None or rule is None:
+            continue
+        if options.sensor_threshold is not None:
+            rule = replace(rule, reference=options.sensor_threshold)
+        # SFAM's curves change between frames one of its own steps apart, as calibrated.
+        lag = stride if name == "sfam" else 1
+        parts.append(
+            SensorPart(name, norm.score(result.curves, lag), rule.at_interval(interval_ns))
+        )
+    return SensorChannel(parts) if parts else None
+
+
+def expected_false_alarms(analysis: Analysis, rule_name: str | None = None) -> dict[str, Any]:
+    """Each channel's stored false-alarm estimate (None where its model has none)."""
+    out: dict[str, Any] = {}
+    for name, result in analysis.monitors.items():
+        estimate = stored_estimate(result.model, "deviation", rule_name)
+        out[name] = None if estimate is None else estimate
+        sensor = stored_estimate(result.model, "sensor", rule_name)
+        if sensor is not None:
+            out[f"{name}-sensor"] = sensor
+    return out
 
 
 def sfam_stride(cfam: CfamMonitor | None, sfam: SfamMonitor) -> int:
@@ -218,9 +319,7 @@ def _empty(name: str, frames: int, grid: npt.NDArray[np.float64], monitor: Any) 
         curves=np.full((frames, grid.size), np.nan, dtype=np.float32),
         best=np.full(frames, np.nan),
         deviation=np.full(frames, np.nan),
-        threshold=monitor.threshold,
-        k=monitor.k,
-        n=monitor.n,
+        rule=TriggerRule("k-of-n", math.inf),  # set once the frame interval is known
         model=monitor.record,
     )
 
@@ -313,18 +412,15 @@ def _score_sfam(
 
 
 def find_incidents(analysis: Analysis) -> list[Incident]:
-    """Maximal runs of triggered frames, per monitor, merged across monitors where they
-    overlap. A run starts at the first anomalous frame of the window that triggered it."""
+    """Maximal runs of triggered frames, per channel, merged across channels where they
+    overlap. A run starts where the evidence behind its alarm began (``TriggerRule.onset``)."""
     plan = analysis.plan
     intervals: list[tuple[int, int, str]] = []
-    for name, result in analysis.monitors.items():
-        fired = result.trigger
-        anomalous = result.anomalous
+    for name, channel in analysis.channels().items():
+        fired = channel.trigger
         edges = np.flatnonzero(np.diff(np.concatenate([[0], fired.astype(np.int8), [0]])))
         for start, stop in zip(edges[::2], edges[1::2], strict=True):
-            first = max(0, start - result.n + 1)
-            onset = first + int(np.argmax(anomalous[first : start + 1]))
-            intervals.append((onset, int(stop) - 1, name))
+            intervals.append((channel.onset(int(start)), int(stop) - 1, name))
     intervals.sort()
     merged: list[list[Any]] = []
     for start, end, name in intervals:
@@ -334,10 +430,11 @@ def find_incidents(analysis: Analysis) -> list[Incident]:
         else:
             merged.append([start, end, {name}])
     t0 = int(plan.stamp_ns[0]) if len(plan) else 0
+    channels = analysis.channels()
     incidents = []
     for number, (start, end, names) in enumerate(merged, start=1):
         peaks = {
-            name: float(np.nanmax(analysis.monitors[name].deviation[start : end + 1]))
+            name: float(np.nanmax(channels[name].deviation[start : end + 1]))
             for name in sorted(names)
         }
         incidents.append(

@@ -19,9 +19,8 @@ import numpy.typing as npt
 from .analysis import AnalyzeOptions, analyze_drive
 from .baselines.motion import MotionMonitor
 from .baselines.regressor import RegressorMonitor
-from .detect import calibrate, resolution_floor, trigger
+from .detect import calibrate_monitor, legacy_fields, resolution_floor, stored_estimate
 from .errors import UsageError
-from .evaluation.metrics import alarm_onsets
 from .evaluation.run import read_truth, truth_path
 from .models.checkpoint import load_model, save_model
 from .scoring.dssim import SfamMonitor
@@ -31,6 +30,7 @@ from .train.data import path_sha256
 _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = ("cfam", "sfam", "regressor", "motion")
+Scored = tuple[npt.NDArray[np.float64], npt.NDArray[np.float32] | None, int]
 
 
 def _check_nominal(log: Path) -> None:
@@ -41,50 +41,27 @@ def _check_nominal(log: Path) -> None:
 
 def _scorer(
     kind: str, record: dict[str, Any], device: str, drive_options: dict[str, Any]
-) -> Callable[[Path], tuple[npt.NDArray[np.float64], int]]:
-    """A function from a log to its ``(F,)`` deviations and their frame interval: the monitors
-    as ``analyze`` scores them alone, the baselines as ``evaluate`` does."""
+) -> Callable[[Path], Scored]:
+    """A function from a log to its ``(F,)`` deviations, its ``(F, N)`` curves (None for the
+    baselines) and their frame interval: the monitors as ``analyze`` scores them alone, the
+    baselines as ``evaluate`` does."""
     if kind in ("cfam", "sfam"):
         cfam = CfamMonitor(record, device) if kind == "cfam" else None
         sfam = SfamMonitor(record, device) if kind == "sfam" else None
         options = AnalyzeOptions(**drive_options)
 
-        def monitor(log: Path) -> tuple[npt.NDArray[np.float64], int]:
+        def monitor(log: Path) -> Scored:
             analysis = analyze_drive(log, cfam, sfam, options)
-            return analysis.monitors[kind].deviation, analysis.frame_interval_ns
+            result = analysis.monitors[kind]
+            return result.deviation, result.curves, analysis.frame_interval_ns
 
         return monitor
     baseline: Any = RegressorMonitor(record) if kind == "regressor" else MotionMonitor(record)
 
-    def rival(log: Path) -> tuple[npt.NDArray[np.float64], int]:
-        return baseline.score_drive(log, **drive_options)[1], baseline.frame_interval_ns
+    def rival(log: Path) -> Scored:
+        return baseline.score_drive(log, **drive_options)[1], None, baseline.frame_interval_ns
 
     return rival
-
-
-def held_out_alarm_rate(
-    deviations: list[npt.NDArray[np.float64]],
-    interval_ns: int,
-    false_alarm_rate: float,
-    window: int,
-    floor: float,
-) -> float | None:
-    """False alarms per hour to expect on drives like these that the calibration did not see:
-    each drive in turn is left out, the rest calibrate, and the alarms (rising edges of the
-    trigger) on the one left out are counted. None with fewer than two drives."""
-    if len(deviations) < 2:
-        return None
-    alarms, frames = 0, 0
-    for index, left_out in enumerate(deviations):
-        rest = [d for i, d in enumerate(deviations) if i != index]
-        if not any(np.isfinite(d).any() for d in rest):
-            continue
-        calibration = calibrate(rest, false_alarm_rate, window, floor)
-        anomalous = np.nan_to_num(left_out, nan=0.0) > calibration.threshold
-        alarms += alarm_onsets(trigger(anomalous, calibration.k, calibration.n))
-        frames += int(left_out.size)
-    hours = frames * interval_ns / 3.6e12
-    return alarms / hours if hours > 0 else None
 
 
 def recalibrate(
@@ -92,18 +69,19 @@ def recalibrate(
     logs: list[Path],
     out: Path,
     *,
-    false_alarm_rate: float = 0.01,
+    false_alarms_per_hour: float = 1.0,
     window: int = 10,
     device: str = "cpu",
     drive_options: dict[str, Any] | None = None,
     echo: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Score ``logs`` with ``model`` (one of :data:`KINDS`), calibrate, and write the model
-    file with the new threshold and window to ``out`` (atomically). Returns the new record."""
+    """Score ``logs`` with ``model`` (one of :data:`KINDS`), calibrate its channels for
+    ``false_alarms_per_hour``, and write the model file to ``out`` (atomically). Returns the
+    new record."""
     if not logs:
         raise UsageError("give at least one nominal drive to calibrate on")
-    if not 0 < false_alarm_rate < 1:
-        raise UsageError("--false-alarm-rate must lie between 0 and 1")
+    if not false_alarms_per_hour > 0:
+        raise UsageError("--false-alarms-per-hour must be positive")
     if window < 1:
         raise UsageError("--window must be at least 1")
     record = load_model(model, KINDS)
@@ -111,10 +89,11 @@ def recalibrate(
         _check_nominal(log)
     kind = str(record["kind"])
     score = _scorer(kind, record, device, drive_options or {})
-    deviations, intervals, used = [], [], []
+    deviations, curves, intervals, used = [], [], [], []
     for number, log in enumerate(logs, start=1):
-        deviation, interval_ns = score(log)
+        deviation, curve, interval_ns = score(log)
         deviations.append(deviation)
+        curves.append(curve)
         intervals.append(interval_ns)
         scored = int(np.isfinite(deviation).sum())
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
@@ -122,21 +101,38 @@ def recalibrate(
     if not any(np.isfinite(d).any() for d in deviations):
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
     floor = resolution_floor(record) if kind in ("cfam", "sfam") else 0.0
-    calibration = calibrate(deviations, false_alarm_rate, window, floor)
     interval_ns = int(np.median(intervals))
-    held_out = held_out_alarm_rate(deviations, interval_ns, false_alarm_rate, window, floor)
+    kept = [c for c in curves if c is not None]
+    detection = calibrate_monitor(
+        deviations,
+        kept if len(kept) == len(curves) else None,
+        interval_ns,
+        false_alarms_per_hour,
+        floor=floor,
+        window=window,
+    )
     new = {key: value for key, value in record.items() if key not in _HEADER}
-    new["threshold"] = calibration.threshold
-    new["window"] = {"k": calibration.k, "n": calibration.n, "interval_ns": interval_ns}
+    previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}
+    new.update(legacy_fields(detection))
+    new["detection"] = detection
     new["calibration"] = {
-        **calibration.as_dict(),
         "logs": used,
-        "held_out_false_alarms_per_hour": held_out,
-        "previous": {  # the one before (not its own history)
-            **{k: v for k, v in record.get("calibration", {}).items() if k != "previous"},
-            "threshold": record["threshold"],
-            "window": record["window"],
-        },
+        "minutes": sum(int(np.isfinite(d).sum()) for d in deviations) * interval_ns / 6e10,
+        "previous": previous,  # the one before (not its own history)
     }
     save_model(out, kind, new)
     return {"kind": kind, **new}
+
+
+def describe(record: dict[str, Any]) -> list[str]:
+    """One line per channel: its trigger and what it expects on nominal driving."""
+    from .detect import stored_rule
+
+    lines = []
+    for channel in ("deviation", "sensor"):
+        rule = stored_rule(record, channel)
+        estimate = stored_estimate(record, channel)
+        if rule is None or estimate is None:
+            continue
+        lines.append(f"{channel}: {rule.describe()}; {estimate.sentence()}")
+    return lines

@@ -218,9 +218,12 @@ train_app = typer.Typer(help="Train a monitor on nominal drives.", no_args_is_he
 app.add_typer(train_app, name="train")
 
 DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
-FalseAlarmRate = Annotated[
+FalseAlarmsPerHour = Annotated[
     float,
-    typer.Option("--false-alarm-rate", help="Target share of nominal frames over threshold."),
+    typer.Option(
+        "--false-alarms-per-hour",
+        help="Target false alarms per hour of nominal driving (all of the model's channels).",
+    ),
 ]
 WindowSize = Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")]
 
@@ -242,12 +245,12 @@ def train_cfam_command(
     logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
     out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
     preset: Annotated[str, typer.Option("--preset", help="paper or small.")] = "paper",
-    epochs: Annotated[int, typer.Option("--epochs")] = 12,
+    epochs: Annotated[int, typer.Option("--epochs", help="The best held-back epoch is kept.")] = 5,
     batch_size: Annotated[int, typer.Option("--batch-size")] = 64,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
-    false_alarm_rate: FalseAlarmRate = 0.01,
+    false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
     camera_topic: CameraTopic = None,
@@ -267,7 +270,7 @@ def train_cfam_command(
             lr=lr,
             seed=seed,
             device=device,
-            false_alarm_rate=false_alarm_rate,
+            false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             grid_size=grid_size,
         )
@@ -285,14 +288,13 @@ def train_cfam_command(
             from .errors import UsageError
 
             raise UsageError(str(err)) from None
-    window_info = payload["window"]
     losses = payload["provenance"]["final_losses"]
     typer.echo(
         f"wrote {out}: CFAM trained on {payload['provenance']['training_frames']} frames, "
-        f"threshold {payload['threshold']:.4f} (k={window_info['k']} of n={window_info['n']}), "
         f"held-back median deviation {losses.get('val_median_deviation', float('nan')):.3f} "
-        "of the steering range"
+        "of the steering range; calibrated on the held-back frames:"
     )
+    _echo_detection(payload)
 
 
 @train_app.command("sfam")
@@ -300,22 +302,24 @@ def train_sfam_command(
     logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
     out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
     preset: Annotated[str, typer.Option("--preset", help="paper, fast or small.")] = "fast",
-    epochs: Annotated[int, typer.Option("--epochs", help="Stage-1 epochs.")] = 6,
+    epochs: Annotated[
+        int, typer.Option("--epochs", help="Stage-1 epochs; the best held-back one is kept.")
+    ] = 9,
     adversarial_epochs: Annotated[
-        int, typer.Option("--adversarial-epochs", help="Stage-2 epochs.")
-    ] = 1,
+        int, typer.Option("--adversarial-epochs", help="Stage-2 (paper) epochs.")
+    ] = 0,
     batch_size: Annotated[int, typer.Option("--batch-size")] = 16,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
     stride: Annotated[
         int, typer.Option("--stride", help="Train at every stride-th frame of the logs.")
-    ] = 1,
+    ] = 4,
     copy_penalty: Annotated[
         float,
         typer.Option("--copy-penalty", help="Weight of the SSIM(pred, x_t) term (paper: 0.5)."),
-    ] = 0.5,
+    ] = 0.1,
     sequences_per_epoch: Annotated[
         int, typer.Option("--sequences-per-epoch", help="Random sequences per epoch (0: all).")
-    ] = 0,
+    ] = 3000,
     ranking: Annotated[
         float,
         typer.Option(
@@ -330,7 +334,7 @@ def train_sfam_command(
     ] = 1.0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
-    false_alarm_rate: FalseAlarmRate = 0.01,
+    false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
     camera_topic: CameraTopic = None,
@@ -357,7 +361,7 @@ def train_sfam_command(
             history_noise=history_noise,
             seed=seed,
             device=device,
-            false_alarm_rate=false_alarm_rate,
+            false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             grid_size=grid_size,
         )
@@ -374,14 +378,13 @@ def train_sfam_command(
         except ValueError as err:
             raise UsageError(str(err)) from None
     quality = payload["quality"]
-    window_info = payload["window"]
     typer.echo(
         f"wrote {out}: SFAM trained on {payload['provenance']['training_sequences']} sequences, "
-        f"threshold {payload['threshold']:.4f} (k={window_info['k']} of n={window_info['n']}); "
         f"held-back DSSIM {quality['held_back_dssim']:.4f} vs copy-last-frame "
         f"{quality['held_back_copy_last_dssim']:.4f}, spread across candidates "
-        f"{quality['held_back_dssim_spread']:.4f}"
+        f"{quality['held_back_dssim_spread']:.4f}; calibrated on the held-back sequences:"
     )
+    _echo_detection(payload)
 
 
 def _drive_options(
@@ -404,7 +407,7 @@ def train_regressor_command(
     out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
     epochs: Annotated[int, typer.Option("--epochs")] = 5,
     seed: Annotated[int, typer.Option("--seed")] = 0,
-    false_alarm_rate: FalseAlarmRate = 0.01,
+    false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -416,7 +419,7 @@ def train_regressor_command(
 
     with _user_errors():
         options = RegressorOptions(
-            epochs=epochs, seed=seed, false_alarm_rate=false_alarm_rate, window=window
+            epochs=epochs, seed=seed, false_alarms_per_hour=false_alarms_per_hour, window=window
         )
         payload = train_regressor(
             logs,
@@ -426,10 +429,10 @@ def train_regressor_command(
         )
     history = payload["provenance"]["history"]
     typer.echo(
-        f"wrote {out}: steering regressor, threshold {payload['threshold']:.4f} "
-        f"(k={payload['window']['k']} of n={payload['window']['n']}), held-back median "
-        f"residual {history[-1]['val_median_deviation']:.3f} of the steering range"
+        f"wrote {out}: steering regressor, held-back median residual "
+        f"{history[-1]['val_median_deviation']:.3f} of the steering range"
     )
+    _echo_detection(payload)
 
 
 @train_app.command("motion")
@@ -439,7 +442,7 @@ def train_motion_command(
     stride: Annotated[
         int, typer.Option("--stride", help="Frames between the two images compared.")
     ] = 4,
-    false_alarm_rate: FalseAlarmRate = 0.01,
+    false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -450,7 +453,9 @@ def train_motion_command(
     from .baselines.motion import MotionOptions, train_motion
 
     with _user_errors():
-        options = MotionOptions(stride=stride, false_alarm_rate=false_alarm_rate, window=window)
+        options = MotionOptions(
+            stride=stride, false_alarms_per_hour=false_alarms_per_hour, window=window
+        )
         payload = train_motion(
             logs,
             out,
@@ -459,9 +464,9 @@ def train_motion_command(
         )
     typer.echo(
         f"wrote {out}: image-motion baseline u = {payload['slope']:.4f} * shift + "
-        f"{payload['intercept']:.4f}, threshold {payload['threshold']:.4f} "
-        f"(k={payload['window']['k']} of n={payload['window']['n']})"
+        f"{payload['intercept']:.4f}"
     )
+    _echo_detection(payload)
 
 
 @app.command("calibrate")
@@ -471,7 +476,7 @@ def calibrate_command(
         list[Path], typer.Argument(help="Nominal drives the model was not trained on.")
     ],
     out: Annotated[Path, typer.Option("--out", help="Model file to write (may be MODEL itself).")],
-    false_alarm_rate: FalseAlarmRate = 0.01,
+    false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     device: DeviceOption = "cpu",
     camera_topic: CameraTopic = None,
@@ -488,27 +493,32 @@ def calibrate_command(
             model,
             logs,
             out,
-            false_alarm_rate=false_alarm_rate,
+            false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             device=device,
             drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             echo=lambda line: typer.echo(line, err=True),
         )
-    calibration = record["calibration"]
+    minutes = record["calibration"]["minutes"]
     typer.echo(
-        f"wrote {out}: {record['kind'].upper()} threshold {record['threshold']:.4f} "
-        f"(was {calibration['previous']['threshold']:.4f}), "
-        f"k={record['window']['k']} of n={record['window']['n']} frames "
-        f"{record['window']['interval_ns'] / 1e6:.0f} ms apart; "
-        f"{100 * calibration['anomalous_fraction']:.2f} % of {calibration['calibration_frames']} "
-        "nominal frames over it"
+        f"wrote {out}: {record['kind'].upper()} calibrated for {false_alarms_per_hour:g} false "
+        f"alarm(s) per hour on {minutes:.1f} min of nominal driving"
     )
-    held_out = calibration["held_out_false_alarms_per_hour"]
-    if held_out is not None:
-        typer.echo(
-            f"each drive left out in turn and the rest calibrating: {held_out:.1f} false alarms "
-            "per hour on the drive left out (more nominal drives lower it)"
-        )
+    _echo_detection(record)
+
+
+def _echo_detection(record: dict[str, object]) -> None:
+    """Each channel's trigger and false-alarm estimate, and plainly where the data cannot
+    support the target."""
+    from .calibration import describe
+    from .detect import stored_estimate
+
+    for line in describe(record):  # type: ignore[arg-type]
+        typer.echo(f"  {line}")
+    for channel in ("deviation", "sensor"):
+        estimate = stored_estimate(record, channel)  # type: ignore[arg-type]
+        if estimate is not None and not estimate.supported:
+            typer.echo(f"warning: {channel}: {estimate.note}", err=True)
 
 
 def _parse_window(window: str | None) -> tuple[int, int] | None:
@@ -546,8 +556,17 @@ def analyze_command(
     sfam_threshold: Annotated[
         float | None, typer.Option("--sfam-threshold", help="Override the SFAM threshold.")
     ] = None,
+    sensor_threshold: Annotated[
+        float | None,
+        typer.Option("--sensor-threshold", help="Override the sensor channel's threshold (z)."),
+    ] = None,
     window: Annotated[
-        str | None, typer.Option("--window", help="Override the trigger window, K/N frames.")
+        str | None,
+        typer.Option("--window", help="Use the k-of-n rule with this window, K/N frames."),
+    ] = None,
+    trigger: Annotated[
+        str | None,
+        typer.Option("--trigger", help="cusum or k-of-n (default: each model's own, cusum)."),
     ] = None,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -571,6 +590,8 @@ def analyze_command(
             window=_parse_window(window),
             cfam_threshold=cfam_threshold,
             sfam_threshold=sfam_threshold,
+            sensor_threshold=sensor_threshold,
+            trigger=trigger,
             drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: typer.echo(line, err=as_json),
@@ -634,7 +655,12 @@ def evaluate_command(
         evaluation = evaluate_drives(
             drives, cfam, sfam, baselines, options, echo=lambda line: typer.echo(line, err=True)
         )
-        _warn([f"{path}: no .truth.json beside it; skipped" for path in evaluation.skipped])
+        _warn(
+            [
+                f"{path}: no .truth.json or labels file beside it; skipped"
+                for path in evaluation.skipped
+            ]
+        )
         table = write_evaluation(evaluation, out, " ".join(["anomon-forensics", *sys.argv[1:]]))
     typer.echo(table, nl=False)
     typer.echo(f"tables and ROC plots in {out}", err=True)

@@ -15,6 +15,7 @@ from .errors import UsageError
 from .report.render import write_report
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
+from .triggers import RULES
 
 
 def _progress_printer(
@@ -55,6 +56,8 @@ def run_analysis(
     window: tuple[int, int] | None = None,
     cfam_threshold: float | None = None,
     sfam_threshold: float | None = None,
+    sensor_threshold: float | None = None,
+    trigger: str | None = None,
     drive_options: dict[str, Any] | None = None,
     command: str = "anomon-forensics analyze",
     echo: Callable[[str], None] = print,
@@ -66,6 +69,8 @@ def run_analysis(
         raise UsageError("give at least one log to analyse")
     if cfam_path is None and sfam_path is None:
         raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
+    if trigger not in (None, *RULES):
+        raise UsageError(f"--trigger must be one of {', '.join(RULES)}, not {trigger!r}")
     cfam = CfamMonitor.load(cfam_path, device) if cfam_path is not None else None
     sfam = SfamMonitor.load(sfam_path, device) if sfam_path is not None else None
     models = {
@@ -74,7 +79,9 @@ def run_analysis(
     options = AnalyzeOptions(
         cfam_threshold=cfam_threshold,
         sfam_threshold=sfam_threshold,
+        sensor_threshold=sensor_threshold,
         window=window,
+        trigger=trigger,
         **(drive_options or {}),
     )
     names = _report_names(logs)

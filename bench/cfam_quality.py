@@ -12,7 +12,7 @@ two 120 s nominal drives (seeds 200-201) and six drives each of ``late-right`` a
 - nominal: median |argmin - recorded| as a share of the steering range, and the share of
   frames over the threshold (target: under 10 % and under 2 %);
 - faults: the share of the frames inside the fault windows over the threshold (target: at
-  least 80 %), and whether the k-of-n trigger fired inside the window or 0.5 s after it.
+  least 80 %), and whether the model's trigger fired inside the window or 0.5 s after it.
 
 Writes ``cfam_fig5_nominal.png`` (a left bend, a straight, a right bend) and
 ``cfam_fig6_faults.png`` (frames across each fault window) with their energy curves.
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from anomon_forensics import open_drive
-from anomon_forensics.detect import trigger
+from anomon_forensics.detect import stored_rule
 from anomon_forensics.report.plots import curve_strip
 from anomon_forensics.scoring.energy import CfamMonitor
 from anomon_forensics.shipped import TRAINING_GUST_M_S, TRAINING_SECONDS, TRAINING_SEEDS
@@ -84,19 +84,19 @@ def main() -> None:
             ]
             train_cfam(train, model_path, CfamTrainOptions(epochs=args.epochs))
     monitor = CfamMonitor.load(model_path)
+    rule = stored_rule(monitor.record)
+    assert rule is not None
+    threshold = rule.reference
     span = monitor.scale.span
     print(
-        f"model {model_path}: threshold {monitor.threshold:.4f} ({monitor.threshold / span:.3f}"
-        f" of the range), window k={monitor.k} of n={monitor.n}"
+        f"model {model_path}: threshold {threshold:.4f} ({threshold / span:.3f}"
+        f" of the range), trigger: {rule.describe()}"
     )
 
     nominal = [score(monitor, drive(f"nominal{s}", "nominal", s, 120)) for s in (200, 201)]
     deviation = np.concatenate([r["deviation"] for r in nominal])
-    over = deviation > monitor.threshold
-    triggers = sum(
-        int(trigger(r["deviation"] > monitor.threshold, monitor.k, monitor.n).any())
-        for r in nominal
-    )
+    over = deviation > threshold
+    triggers = sum(int(rule.fires(r["deviation"]).any()) for r in nominal)
     print(
         f"nominal ({deviation.size} frames): median deviation {np.median(deviation) / span:.3f} "
         f"of the range; {over.mean():.2%} of frames over the threshold; "
@@ -109,13 +109,13 @@ def main() -> None:
         inside = np.concatenate([r["deviation"][r["in_fault"]] for r in runs])
         caught = 0
         for r in runs:
-            fired = trigger(r["deviation"] > monitor.threshold, monitor.k, monitor.n)
+            fired = rule.fires(r["deviation"])
             window = np.flatnonzero(r["in_fault"])
             late = window[-1] + int(0.5 * 20)
             caught += int(fired[window[0] : late + 1].any())
         print(
             f"{scenario} ({inside.size} frames in {len(runs)} windows): "
-            f"{np.mean(inside > monitor.threshold):.1%} of window frames over the threshold; "
+            f"{np.mean(inside > threshold):.1%} of window frames over the threshold; "
             f"median deviation {np.median(inside) / span:.3f} of the range; "
             f"trigger fired in {caught} of {len(runs)} windows"
         )

@@ -12,7 +12,7 @@ nominal drives (seeds 500-501) and the three drives each of ``actuator-stuck``,
   the steering range; the mean spread of DSSIM across candidates; the share of frames over the
   calibrated threshold (target: under 2 %);
 - system faults: the share of frames inside the fault windows over the threshold (target: most),
-  and whether the k-of-n trigger fired inside the window or 0.5 s after it.
+  and whether the model's trigger fired inside the window or 0.5 s after it.
 
 Writes ``sfam_fig7_prediction.png`` and ``sfam_fig8_9_curves.png``.
 """
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from anomon_forensics.analysis import AnalyzeOptions, analyze_drive
+from anomon_forensics.detect import stored_rule
 from anomon_forensics.drive import open_drive
 from anomon_forensics.report.plots import curve_strip, prediction_pairs
 from anomon_forensics.scoring.dssim import SfamMonitor, frames_to_tensor
@@ -70,11 +71,14 @@ def main() -> None:
     DATA.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
     monitor = SfamMonitor.load(args.model)
+    rule = stored_rule(monitor.record)
+    assert rule is not None
+    threshold = rule.reference
     span = monitor.scale.span
     print(
         f"model {args.model}: {monitor.image_size[0]}x{monitor.image_size[1]}, frame interval "
-        f"{monitor.frame_interval_ns / 1e6:.0f} ms, threshold {monitor.threshold:.4f} "
-        f"({monitor.threshold / span:.3f} of the range), window k={monitor.k} of n={monitor.n}"
+        f"{monitor.frame_interval_ns / 1e6:.0f} ms, threshold {threshold:.4f} "
+        f"({threshold / span:.3f} of the range), trigger: {rule.describe()}"
     )
     options = AnalyzeOptions()
     nominal = [drive(f"nominal{s}", "nominal", s, 120) for s in (500, 501)]
@@ -88,7 +92,7 @@ def main() -> None:
         f"nominal: prediction DSSIM {ours:.4f} vs copy-last-frame {copy:.4f}; "
         f"median deviation {np.median(deviation) / span:.3f} of the range; "
         f"mean DSSIM spread across candidates {spread.mean():.5f}; "
-        f"{np.mean(deviation > monitor.threshold):.2%} of frames over the threshold; "
+        f"{np.mean(deviation > threshold):.2%} of frames over the threshold; "
         f"{sum(int(r.trigger.any()) for r in results)} of {len(results)} drives triggered"
     )
     examples = {}
@@ -109,7 +113,7 @@ def main() -> None:
             examples.setdefault(scenario, (path, analysis, window))
         values = np.concatenate(inside)
         print(
-            f"{scenario}: {np.mean(values > monitor.threshold):.1%} of {values.size} window frames "
+            f"{scenario}: {np.mean(values > threshold):.1%} of {values.size} window frames "
             f"over the threshold; median deviation {np.median(values) / span:.3f} of the range; "
             f"trigger fired in {caught} of {len(paths)} windows"
         )

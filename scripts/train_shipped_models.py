@@ -18,9 +18,12 @@ Recipe (deterministic for a given machine and torch build):
   the ranking was won by agreeing with them, and the monitor then agreed with a faulty
   actuator's commands too); the epoch with the best held-back median deviation is kept
   (a 12-epoch run kept its 9th, which is this recipe's last: the same weights);
-- then both thresholds and trigger windows are calibrated again on eight other nominal 120 s
-  drives, seeds 200-207 with the simulator's default weather (``anomon-forensics calibrate``):
-  the held-back end of the training drives gives thresholds too low for unseen drives.
+- then both monitors' triggers (deviation and sensor channels, CUSUM and k-of-n) are
+  calibrated again for 1 false alarm per hour on eight other nominal 120 s drives, seeds
+  200-207 with the simulator's default weather (``anomon-forensics calibrate``): the
+  held-back end of the training drives is friendlier than unseen drives.
+These are also the command line's defaults: ``train cfam`` and ``train sfam`` with no options
+train this recipe.
   ``--calibrate-only`` redoes just this step on the shipped files.
 """
 
@@ -31,7 +34,7 @@ import shutil
 from pathlib import Path
 
 from anomon_forensics.allocator import keep_freed_memory
-from anomon_forensics.calibration import recalibrate
+from anomon_forensics.calibration import describe, recalibrate
 from anomon_forensics.shipped import (
     CFAM,
     SFAM,
@@ -72,10 +75,9 @@ def main() -> None:
                 train_sfam(sfam_training_drives(args.data), trained, SFAM_OPTIONS)
             shutil.copy(trained, shipped)
         record = recalibrate(shipped, calibration_drives(args.data), shipped)
-        print(
-            f"wrote {shipped}: threshold {record['threshold']:.4f}, "
-            f"k={record['window']['k']} of n={record['window']['n']}"
-        )
+        print(f"wrote {shipped}:")
+        for line in describe(record):
+            print(f"  {line}")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -28,3 +29,20 @@ def corpus() -> Path:
     if not CORPUS.is_dir():
         pytest.skip("../shared/corpus is not present")
     return CORPUS
+
+
+def assert_nested_close(actual: Any, expected: Any, rel: float = 1e-6) -> None:
+    """``actual == expected`` for nested dicts and lists, floats to ``rel``."""
+    if isinstance(expected, dict):
+        assert isinstance(actual, dict)
+        assert actual.keys() == expected.keys()
+        for key in expected:
+            assert_nested_close(actual[key], expected[key], rel)
+    elif isinstance(expected, (list, tuple)):
+        assert len(actual) == len(expected)
+        for a, e in zip(actual, expected, strict=True):
+            assert_nested_close(a, e, rel)
+    elif isinstance(expected, float):
+        assert actual == pytest.approx(expected, rel=rel, nan_ok=True)
+    else:
+        assert actual == expected

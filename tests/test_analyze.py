@@ -111,7 +111,21 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
         "sfam_deviation",
         "sfam_anomaly",
         "trigger",
+        "sensor_score",
+        "sensor_anomaly",
+        "cfam_trigger",
+        "sfam_trigger",
+        "sensor_trigger",
     ]
+    # The trigger is every channel's, together.
+    channels = frames[["cfam_trigger", "sfam_trigger", "sensor_trigger"]].max(axis=1)
+    assert (frames["trigger"] == channels).all()
+    assert summary["false_alarms"]["expected_per_hour"] >= 0
+    assert summary["false_alarms"]["supported"] is False  # seconds of held-back driving
+    assert "expected false alarms per hour" in summary["false_alarms"]["text"]
+    assert (
+        "All channels together: expected false alarms per hour" in (out / "index.html").read_text()
+    )
     assert len(frames) == summary["input"]["frames"] == 280
     assert frames["t_s"].iloc[0] == 0
     assert frames["sfam_deviation"].iloc[:4].isna().all()  # no 4-frame history yet
@@ -168,6 +182,8 @@ def test_fail_on_incident_and_json(setup: dict[str, Path], tmp_path: Path) -> No
         "--cfam-threshold",
         "99",
         "--sfam-threshold",
+        "99",
+        "--sensor-threshold",
         "99",
         "--json",
     )
@@ -247,7 +263,17 @@ def test_an_earlier_report_is_replaced_whole(setup: dict[str, Path], tmp_path: P
     out = tmp_path / "r"
     analyze(setup, setup["faulty"], out, "--cfam-threshold", "0")
     assert any((out / "figures").glob("incident_*"))
-    analyze(setup, setup["faulty"], out, "--cfam-threshold", "99", "--sfam-threshold", "99")
+    analyze(
+        setup,
+        setup["faulty"],
+        out,
+        "--cfam-threshold",
+        "99",
+        "--sfam-threshold",
+        "99",
+        "--sensor-threshold",
+        "99",
+    )
     assert not any((out / "figures").glob("incident_*"))
     assert [p.name for p in tmp_path.iterdir()] == ["r"]
 

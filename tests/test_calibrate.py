@@ -7,12 +7,11 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import WINDY
+from conftest import WINDY, assert_nested_close
 from typer.testing import CliRunner
 
-from anomon_forensics.calibration import held_out_alarm_rate
 from anomon_forensics.cli import app
-from anomon_forensics.detect import calibrate, resolution_floor
+from anomon_forensics.detect import calibrate_monitor, resolution_floor
 from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
@@ -69,8 +68,8 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
             str(setup["b"]),
             "--out",
             str(out),
-            "--false-alarm-rate",
-            "0.05",
+            "--false-alarms-per-hour",
+            "4",
             "--window",
             "6",
         ],
@@ -85,13 +84,17 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
         ].to_numpy()
         for name in ("a", "b")
     ]
+    curves = [np.load(tmp_path / name / "curves.npz")["sfam_dssim"] for name in ("a", "b")]
     floor = resolution_floor(torch.load(setup["sfam"], weights_only=True))
-    expected = calibrate(deviations, false_alarm_rate=0.05, n=6, floor=floor)
-    assert record["threshold"] == pytest.approx(expected.threshold)
-    assert record["window"]["k"] == expected.k
+    interval = record["window"]["interval_ns"]
+    expected = calibrate_monitor(deviations, curves, interval, 4.0, floor=floor, window=6)
+    assert_nested_close(record["detection"], expected)
+    kofn = expected["deviation"]["k-of-n"]["trigger"]
+    assert record["threshold"] == pytest.approx(kofn["reference"])
+    assert record["window"]["k"] == kofn["k"]
     assert record["window"]["n"] == 6
     # SFAM alone reads the 20 Hz logs at its own 10 Hz.
-    assert record["window"]["interval_ns"] == pytest.approx(100_000_000, rel=0.01)
+    assert interval == pytest.approx(100_000_000, rel=0.01)
     calibration = record["calibration"]
     assert [Path(log["path"]).name for log in calibration["logs"]] == ["a.mcap", "b.mcap"]
     assert all(len(log["sha256"]) == 64 for log in calibration["logs"])
@@ -99,16 +102,28 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
         calibration["previous"]["threshold"]
         == torch.load(setup["sfam"], weights_only=True)["threshold"]
     )
-    assert f"wrote {out}: SFAM threshold {expected.threshold:.4f}" in result.stdout
-    assert "false alarms per hour on the drive left out" in result.stdout
-    assert calibration["held_out_false_alarms_per_hour"] >= 0
-    # analyze picks the new calibration up.
+    assert calibration["minutes"] == pytest.approx(
+        sum(np.isfinite(d).sum() for d in deviations) * interval / 6e10
+    )
+    assert f"wrote {out}: SFAM calibrated for 4 false alarm(s) per hour" in result.stdout
+    estimate = expected["deviation"]["cusum"]["false_alarms"]
+    assert f"expected false alarms per hour: {estimate['per_hour']:.2g}" in result.stdout
+    # Under half a minute of driving cannot support 2 per hour of each channel: said plainly.
+    assert "cannot support 2 false alarm(s) per hour" in result.stderr
+    # analyze picks the new calibration up: CUSUM by default.
+    cusum = expected["deviation"]["cusum"]["trigger"]
     frames, summary = sfam_deviation(setup, setup["a"], out, tmp_path / "again")
-    assert summary["monitors"]["sfam"]["threshold"] == pytest.approx(expected.threshold)
+    assert summary["monitors"]["sfam"]["threshold"] == pytest.approx(cusum["reference"])
+    assert summary["monitors"]["sfam"]["trigger"][0]["rule"] == "cusum"
     assert np.array_equal(
         frames["sfam_anomaly"].to_numpy(),
-        (frames["sfam_deviation"].fillna(0) > expected.threshold).to_numpy(),
+        (frames["sfam_deviation"].fillna(0) > cusum["reference"]).to_numpy(),
     )
+    assert summary["false_alarms"]["expected_per_hour"] == pytest.approx(
+        estimate["per_hour"] + expected["sensor"]["cusum"]["false_alarms"]["per_hour"]
+    )
+    assert "sensor" in summary["monitors"]
+    assert {"sensor_score", "sensor_trigger", "sfam_trigger"} <= set(frames.columns)
 
 
 def test_calibrate_refuses_faulty_drives_and_bad_options(
@@ -118,8 +133,8 @@ def test_calibrate_refuses_faulty_drives_and_bad_options(
     cases = [
         ([str(setup["a"]), str(setup["bad"])], "lists faults; calibrate on nominal drives only"),
         (
-            [str(setup["a"]), "--false-alarm-rate", "1.5"],
-            "--false-alarm-rate must lie between 0 and 1",
+            [str(setup["a"]), "--false-alarms-per-hour", "0"],
+            "--false-alarms-per-hour must be positive",
         ),
         ([str(tmp_path / "missing.mcap")], "missing.mcap"),
     ]
@@ -135,19 +150,6 @@ def test_calibrate_refuses_faulty_drives_and_bad_options(
     assert "a.mcap: not an anomon-forensics model file" in result.stderr
 
 
-def test_held_out_alarms_count_what_the_other_drives_did_not_foresee() -> None:
-    rng = np.random.default_rng(0)
-    quiet = rng.uniform(0.0, 0.1, 1000)
-    burst = rng.uniform(0.0, 0.1, 1000)
-    burst[500:520] = 1.0  # an excursion the quiet drive's calibration knows nothing of
-    # Left out, the burst drive fires once against the quiet drive's calibration; the quiet
-    # drive stays quiet against the burst drive's (its threshold rose over the burst).
-    hours = 2000 * 50_000_000 / 3.6e12
-    rate = held_out_alarm_rate([quiet, burst], 50_000_000, 0.01, 10, 0.0)
-    assert rate == pytest.approx(1 / hours)
-    assert held_out_alarm_rate([quiet], 50_000_000, 0.01, 10, 0.0) is None
-
-
 def test_analyze_keeps_the_window_span_at_its_own_frame_rate(
     setup: dict[str, Path], tmp_path: Path
 ) -> None:
@@ -155,10 +157,19 @@ def test_analyze_keeps_the_window_span_at_its_own_frame_rate(
     # A window of 6 of 10 frames calibrated 50 ms apart spans 0.5 s; SFAM alone reads these
     # logs at its own 100 ms, where the same span is 5 frames, 3 of them anomalous.
     window = {"k": 6, "n": 10, "interval_ns": record["frame_interval_ns"] // 2}
-    payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
+    # A model file from before the detection section: its k-of-n window is all it has.
+    payload = {
+        k: v for k, v in record.items() if k not in ("format", "version", "kind", "detection")
+    }
     model = tmp_path / "sfam.pt"
     save_model(model, "sfam", {**payload, "window": window})
     _, summary = sfam_deviation(setup, setup["a"], model, tmp_path / "report")
-    assert (summary["monitors"]["sfam"]["k"], summary["monitors"]["sfam"]["n"]) == (3, 5)
+    assert (
+        summary["monitors"]["sfam"]["trigger"][0]["k"],
+        summary["monitors"]["sfam"]["trigger"][0]["n"],
+    ) == (3, 5)
     _, summary = sfam_deviation(setup, setup["a"], model, tmp_path / "forced", "--window", "4/7")
-    assert (summary["monitors"]["sfam"]["k"], summary["monitors"]["sfam"]["n"]) == (4, 7)
+    assert (
+        summary["monitors"]["sfam"]["trigger"][0]["k"],
+        summary["monitors"]["sfam"]["trigger"][0]["n"],
+    ) == (4, 7)

@@ -3,45 +3,59 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anomon_forensics.detect import calibrate, quiet_threshold, trigger, window_at
+from anomon_forensics.alarm_rate import calibrate_channel, episode_peaks
+from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.sensor import SensorNorm, curve_features, fit_norm
+from anomon_forensics.tail import fit_gpd, fit_tail
+from anomon_forensics.triggers import (
+    TriggerRule,
+    alarms,
+    cusum,
+    cusum_naive,
+    k_of_n,
+    kth_largest,
+)
+
+INTERVAL_NS = 50_000_000  # 20 Hz
 
 
-def test_isolated_outliers_keep_the_quantile_and_a_small_k() -> None:
-    deviation = np.full(1000, 0.1)
-    deviation[::100] = 1.0  # 1 % isolated outliers
-    calibration = calibrate(deviation, false_alarm_rate=0.02, n=10)
-    assert calibration.threshold == pytest.approx(0.1)
-    assert calibration.k == 2  # one outlier per window at most
-    anomalous = deviation > calibration.threshold
-    assert not trigger(anomalous, calibration.k, calibration.n).any()
+def nominal(rng: np.random.Generator, frames: int, phi: float = 0.8) -> np.ndarray:
+    """A correlated nominal score: |AR(1)|, scaled like a deviation."""
+    noise = rng.normal(size=frames)
+    values = np.zeros(frames)
+    for index in range(1, frames):
+        values[index] = phi * values[index - 1] + noise[index]
+    return np.abs(values) * 0.05
 
 
-def test_a_long_nominal_run_over_the_quantile_raises_the_threshold() -> None:
+def test_cusum_closed_form_equals_the_recursion() -> None:
     rng = np.random.default_rng(0)
-    deviation = rng.uniform(0.0, 0.1, 2000)
-    deviation[500:530] = np.linspace(0.5, 0.8, 30)  # one long excursion in nominal driving
-    calibration = calibrate(deviation, false_alarm_rate=0.01, n=10)
-    assert calibration.k == 10
-    # The lowest threshold at which no 10 frames in a row exceed it: the excursion's 21st value.
-    assert calibration.threshold == pytest.approx(deviation[520])
-    assert calibration.threshold == quiet_threshold(deviation, 10)
-    assert not trigger(deviation > calibration.threshold, 10, 10).any()
-    assert trigger(deviation > calibration.threshold - 1e-9, 10, 10).any()
+    score = rng.exponential(1.0, 5000)
+    score[::37] = np.nan  # unscored frames add no evidence
+    for gain in (1.0, 0.25):
+        np.testing.assert_allclose(cusum(score, 1.3, gain), cusum_naive(score, 1.3, gain))
 
 
-def test_a_window_never_spans_two_drives() -> None:
-    # Each drive ends (or starts) with a short burst; joined, the two bursts would make one run.
-    first = np.zeros(100)
-    first[-3:] = 1.0
-    second = np.zeros(100)
-    second[:3] = 1.0
-    per_drive = calibrate([first, second], false_alarm_rate=0.05, n=10)
-    joined = calibrate(np.concatenate([first, second]), false_alarm_rate=0.05, n=10)
-    assert per_drive.threshold == joined.threshold == 0.0
-    assert per_drive.k == 4  # three in a row inside one drive
-    assert joined.k == 7  # six in a row across the seam
-    assert per_drive.frames == 200
-    assert per_drive.anomalous_fraction == pytest.approx(0.03)
+def test_cusum_alarms_at_once_on_a_large_deviation_and_soon_on_a_small_one() -> None:
+    rule = TriggerRule("cusum", reference=0.1, level=5.0)
+    score = np.full(100, 0.05)
+    score[50] = 0.7  # 6 references over: over the level in one frame
+    assert np.flatnonzero(rule.fires(score)).tolist() == [50, 51, 52]  # then it decays
+    score = np.full(100, 0.05)
+    score[40:] = 0.2  # one reference over per frame: five frames to the level
+    fired = np.flatnonzero(rule.fires(score))
+    assert fired[0] == 44
+    assert rule.onset(score, 44) == 40
+
+
+def test_kth_largest_agrees_with_counting_frames() -> None:
+    rng = np.random.default_rng(1)
+    score = rng.uniform(size=400)
+    for k in (1, 3, 10):
+        rule = TriggerRule("k-of-n", reference=0.7, k=k, n=10)
+        counted = k_of_n(score > 0.7, k, 10)
+        assert np.array_equal(rule.fires(score), counted)
+        assert np.array_equal(kth_largest(score, k, 10) > 0.7, counted)
 
 
 @pytest.mark.parametrize(
@@ -55,15 +69,121 @@ def test_a_window_never_spans_two_drives() -> None:
         (2, 10, 50, 200, (1, 3)),
     ],
 )
-def test_window_at_keeps_the_span_and_the_share(
+def test_a_window_keeps_its_span_and_share_at_another_rate(
     k: int, n: int, calibrated: int | None, analysed: int | None, expected: tuple[int, int]
 ) -> None:
-    assert window_at(k, n, calibrated, analysed) == expected
+    rule = TriggerRule("k-of-n", 0.1, k=k, n=n, interval_ns=calibrated)
+    scaled = rule.at_interval(analysed)
+    assert (scaled.k, scaled.n) == expected
 
 
-def test_no_threshold_under_the_floor() -> None:
-    deviation = np.linspace(0.0, 0.01, 500)  # a model far finer than its candidate grid
-    calibration = calibrate(deviation, false_alarm_rate=0.01, n=10, floor=0.05)
-    assert calibration.threshold == 0.05
-    assert calibration.k == 2  # nothing over it
-    assert calibration.anomalous_fraction == 0.0
+def test_cusum_gathers_evidence_at_the_same_rate_per_second_at_any_frame_rate() -> None:
+    rule = TriggerRule("cusum", 0.1, 4.0, interval_ns=200_000_000)  # calibrated at 5 Hz
+    slow = np.full(20, 0.2)  # 5 Hz: one reference over per frame
+    fast = np.full(80, 0.2)  # the same 4 s at 20 Hz
+    first_slow = np.flatnonzero(rule.fires(slow))[0]
+    first_fast = np.flatnonzero(rule.at_interval(50_000_000).fires(fast))[0]
+    assert (first_slow + 1) * 0.2 == pytest.approx((first_fast + 1) * 0.05)
+
+
+def test_gpd_fit_recovers_the_parameters() -> None:
+    rng = np.random.default_rng(2)
+    for shape, scale in ((0.0, 1.0), (0.3, 2.0), (-0.2, 1.0)):
+        uniform = rng.uniform(size=20_000)
+        if shape == 0:
+            sample = -scale * np.log(uniform)
+        else:
+            sample = scale / shape * (uniform**-shape - 1)
+        fitted_shape, fitted_scale = fit_gpd(sample)
+        assert fitted_shape == pytest.approx(shape, abs=0.05)
+        assert fitted_scale == pytest.approx(scale, rel=0.05)
+
+
+def test_the_tail_extrapolates_a_known_rate() -> None:
+    rng = np.random.default_rng(3)
+    hours = 10.0
+    peaks = rng.exponential(1.0, 2000)  # 200 episodes per hour, P(peak > x) = exp(-x)
+    tail = fit_tail(peaks, hours)
+    assert tail.rate(7.0) == pytest.approx(200 * np.exp(-7.0), rel=0.5)
+    level = tail.level_for(0.5)
+    assert tail.rate(level) == pytest.approx(0.5, rel=1e-6)
+    assert level == pytest.approx(np.log(400), rel=0.1)
+
+
+def test_episodes_never_span_two_drives() -> None:
+    first, second = np.zeros(10), np.zeros(10)
+    first[-2:] = [1.0, 2.0]
+    second[:2] = [3.0, 1.0]
+    assert episode_peaks([first, second], 0.0).tolist() == [2.0, 3.0]
+    assert episode_peaks([np.concatenate([first, second])], 0.0).tolist() == [3.0]
+
+
+@pytest.mark.parametrize("rule", ["cusum", "k-of-n"])
+def test_calibrated_rate_holds_on_unseen_nominal_driving(rule: str) -> None:
+    rng = np.random.default_rng(4)
+    calibration = [nominal(rng, 12_000) for _ in range(6)]  # one hour, in six drives
+    result = calibrate_channel(calibration, INTERVAL_NS, 2.0, rule=rule)
+    unseen = [nominal(rng, 72_000) for _ in range(4)]  # four hours
+    measured = sum(alarms(result.rule.fires(d)) for d in unseen) / 4
+    assert result.estimate.per_hour == pytest.approx(2.0, rel=0.05)
+    assert result.estimate.low <= 2.0 <= result.estimate.high
+    assert 0.5 <= measured <= 6.0  # within a factor of 3 of the target, on unseen drives
+    assert result.estimate.minutes == pytest.approx(60.0)
+    assert result.estimate.leave_one_out_alarms is not None
+
+
+def test_too_little_data_is_said_plainly() -> None:
+    rng = np.random.default_rng(5)
+    result = calibrate_channel([nominal(rng, 600)], INTERVAL_NS, 0.1)  # 30 s for 1 in 10 hours
+    assert not result.estimate.supported
+    assert "cannot support 0.1 false alarm(s) per hour" in result.estimate.note
+
+
+def test_no_reference_under_the_floor() -> None:
+    rng = np.random.default_rng(6)
+    drives = [nominal(rng, 4000) * 0.01 for _ in range(3)]  # far finer than the grid
+    for rule in ("cusum", "k-of-n"):
+        result = calibrate_channel(drives, INTERVAL_NS, 1.0, rule=rule, floor=0.05)
+        assert result.rule.reference >= 0.05
+
+
+def test_sensor_score_flags_a_frozen_and_a_flat_curve() -> None:
+    rng = np.random.default_rng(7)
+    grid = np.linspace(-1, 1, 15)
+    centres = np.cumsum(rng.normal(0, 0.05, 600)).clip(-0.8, 0.8)
+    curves = (grid[None, :] - centres[:, None]) ** 2 + rng.uniform(0, 0.02, (600, 1))
+    norm = fit_norm([curves[:400]])
+    test = curves[400:].copy()
+    test[50:80] = test[49]  # frozen: the same curve again and again
+    test[120:150] = 0.3  # flat: the image says nothing about the command
+    score = norm.score(test)
+    nominal_high = np.nanmax(norm.score(curves[:400]))
+    assert score[51:80].min() > nominal_high
+    assert score[121:150].min() > nominal_high
+    assert curve_features(test).shape == (200, 3)
+    again = SensorNorm.from_dict(norm.as_dict())
+    np.testing.assert_array_equal(again.score(test), score)
+
+
+def test_a_monitor_section_round_trips_through_the_model_record() -> None:
+    rng = np.random.default_rng(8)
+    deviations = [nominal(rng, 3000) for _ in range(3)]
+    grid = np.linspace(-1, 1, 15)
+    curves = [(grid[None, :] - rng.normal(0, 0.3, (3000, 1))) ** 2 for _ in range(3)]
+    section = calibrate_monitor(deviations, curves, INTERVAL_NS, 1.0, floor=0.01)
+    record = {"detection": section, **legacy_fields(section)}
+    cusum_rule = stored_rule(record)
+    assert cusum_rule is not None
+    assert cusum_rule.rule == "cusum"
+    kofn = stored_rule(record, rule="k-of-n")
+    assert kofn is not None
+    assert record["threshold"] == kofn.reference
+    assert record["window"] == {"k": kofn.k, "n": kofn.n, "interval_ns": INTERVAL_NS}
+    sensor = stored_rule(record, "sensor")
+    assert sensor is not None
+    targets = [
+        section[c]["cusum"]["false_alarms"]["target_per_hour"] for c in ("deviation", "sensor")
+    ]
+    assert sum(targets) == pytest.approx(1.0)  # the model's budget, shared by its channels
+    legacy = stored_rule({"threshold": 0.2, "window": {"k": 3, "n": 10}})
+    assert legacy == TriggerRule("k-of-n", 0.2, 0.0, 3, 10, None)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import WINDY
+from conftest import WINDY, assert_nested_close
 from typer.testing import CliRunner
 
 from anomon_forensics.baselines.motion import MotionMonitor, horizontal_shifts
@@ -19,7 +19,7 @@ from anomon_forensics.baselines.regressor import (
     train_regressor,
 )
 from anomon_forensics.cli import app
-from anomon_forensics.detect import calibrate
+from anomon_forensics.detect import calibrate_monitor, stored_rule
 from anomon_forensics.evaluation.metrics import (
     alarm_onsets,
     event_outcome,
@@ -156,10 +156,19 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
         "nominal.csv",
         "roc.png",
     ]
-    assert f"warning: {untruthful}: no .truth.json beside it; skipped" in stderr
+    assert f"warning: {untruthful}: no .truth.json or labels file beside it; skipped" in stderr
     with (out / "detection.csv").open() as stream:
         rows = list(csv.DictReader(stream))
-    monitors = ["cfam", "sfam", "regressor", "motion"]
+    monitors = [
+        "cfam",
+        "cfam (k-of-n)",
+        "sfam",
+        "sfam (k-of-n)",
+        "sensor",
+        "sensor (k-of-n)",
+        "regressor",
+        "motion",
+    ]
     assert [(r["monitor"], r["scenario"]) for r in rows] == [
         (m, s) for m in monitors for s in ("late-right", "actuator-bias")
     ]
@@ -171,10 +180,18 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
     expected = {(r["monitor"], r["scenario"]) for r in rows if r["expected"] == "True"}
     assert expected == {
         ("cfam", "late-right"),
+        ("cfam (k-of-n)", "late-right"),
         ("regressor", "late-right"),
         ("sfam", "actuator-bias"),
+        ("sfam (k-of-n)", "actuator-bias"),
         ("motion", "actuator-bias"),
     }
+    # The same numbers under either rule where only the trigger differs.
+    by_key = {(r["monitor"], r["scenario"]): r for r in rows}
+    assert (
+        by_key[("cfam", "late-right")]["frame_auroc"]
+        == by_key[("cfam (k-of-n)", "late-right")]["frame_auroc"]
+    )
     record = json.loads((out / "evaluation.json").read_text())
     assert [n["monitor"] for n in record["nominal"]] == monitors
     assert record["nominal"][0]["drives"] == 1
@@ -191,7 +208,8 @@ def test_evaluate_needs_a_drive_with_truth_and_a_monitor(
     code, _, stderr = evaluate(setup, tmp_path / "out", lonely)
     assert code == 2
     assert stderr.strip().splitlines() == [
-        "error: none of the drives has a .truth.json beside it; nothing to evaluate"
+        "error: none of the drives has a .truth.json or .labels.csv/.labels.json beside it; "
+        "nothing to evaluate"
     ]
     assert not (tmp_path / "out").exists()
     result = runner.invoke(app, ["evaluate", str(setup["nominal"]), "--out", str(tmp_path / "o")])
@@ -225,9 +243,47 @@ def test_the_baselines_calibrate_like_the_monitors(setup: dict[str, Path], tmp_p
         app, ["calibrate", str(setup["root"] / "motion.pt"), str(nominal), "--out", str(out)]
     )
     assert result.exit_code == 0, result.stderr
-    assert "MOTION threshold" in result.stdout
+    assert "MOTION calibrated for 1 false alarm(s) per hour" in result.stdout
     calibrated = MotionMonitor.load(out)
-    _, residual = MotionMonitor.load(setup["root"] / "motion.pt").score_drive(nominal)
-    expected = calibrate(residual, 0.01, 10)
-    assert calibrated.threshold == pytest.approx(expected.threshold)
-    assert (calibrated.k, calibrated.n) == (expected.k, 10)
+    before = MotionMonitor.load(setup["root"] / "motion.pt")
+    _, residual = before.score_drive(nominal)
+    expected = calibrate_monitor([residual], None, before.frame_interval_ns, 1.0)
+    assert_nested_close(calibrated.record["detection"], expected)
+    assert calibrated.rule == stored_rule({"detection": expected})
+
+
+def test_evaluate_reads_an_engineers_labels(setup: dict[str, Path], tmp_path: Path) -> None:
+    """A real drive has no simulator truth: its fault, labelled by hand in seconds from the
+    first frame, is scored exactly as the simulator's truth scores it."""
+    truth = json.loads(setup["late-right"].with_name("late-right.mcap.truth.json").read_text())
+    (fault,) = truth["fault_intervals"]
+    first_ns = truth["frames"]["stamp_ns"][0]
+    labelled = tmp_path / "drive.mcap"
+    labelled.write_bytes(setup["late-right"].read_bytes())
+    start, end = ((fault[k] - first_ns) / 1e9 for k in ("start_ns", "end_ns"))
+    labelled.with_name("drive.mcap.labels.csv").write_text(
+        f"start,end,fault_class,note\n{start},{end},controller,turned in late\n"
+    )
+    nominal = tmp_path / "quiet.mcap"
+    nominal.write_bytes(setup["nominal"].read_bytes())
+    nominal.with_name("quiet.mcap.labels.json").write_text("[]")
+    code, _, stderr = evaluate(setup, tmp_path / "mine", labelled, nominal)
+    assert code == 0, stderr
+    code, _, stderr = evaluate(setup, tmp_path / "sim", setup["late-right"], setup["nominal"])
+    assert code == 0, stderr
+    mine = json.loads((tmp_path / "mine" / "evaluation.json").read_text())
+    sim = json.loads((tmp_path / "sim" / "evaluation.json").read_text())
+    assert [r["scenario"] for r in mine["detection"]] == ["controller"] * len(mine["detection"])
+    for ours, theirs in zip(mine["detection"], sim["detection"], strict=True):
+        assert ours["monitor"] == theirs["monitor"]
+        assert ours["expected"] == theirs["expected"]
+        for key in ("detected", "frame_auroc", "hit_rate_at_1pct_fpr"):
+            assert ours[key] == pytest.approx(theirs[key], abs=0.02)
+    assert mine["nominal"] == sim["nominal"]
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(setup["nominal"].read_bytes())
+    bad.with_name("bad.mcap.labels.csv").write_text("start,end,fault_class\n1,2,gremlins\n")
+    code, _, stderr = evaluate(setup, tmp_path / "bad", bad)
+    assert code == 2
+    assert "fault 1 has fault_class 'gremlins'" in stderr
+    assert len(stderr.strip().splitlines()) == 1

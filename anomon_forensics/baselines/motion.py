@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate, stored_trigger
+from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import load_model, save_model
@@ -49,7 +49,7 @@ class MotionOptions:
     #: Frames between the two images compared (4 at 20 Hz: SFAM's 0.2 s).
     stride: int = 4
     held_back_fraction: float = 0.2
-    false_alarm_rate: float = 0.01
+    false_alarms_per_hour: float = 1.0
     window: int = 10
     seed: int = 0
 
@@ -77,9 +77,15 @@ def train_motion(
     if fit.sum() < 10:
         raise UsageError("too few frames to fit the image-motion baseline")
     slope, intercept = np.polyfit(shifts[fit], frames.steering[fit], 1)
-    held = ok & frames.held_back
-    residual = np.abs(frames.steering[held] - (slope * shifts[held] + intercept))
-    calibration = calibrate(residual, options.false_alarm_rate, options.window)
+    residual = np.abs(frames.steering - (slope * shifts + intercept))  # NaN where unscored
+    logs = np.unique(frames.log_index)
+    detection = calibrate_monitor(
+        [residual[frames.held_back & (frames.log_index == log)] for log in logs],
+        None,
+        frames.frame_interval_ns,
+        options.false_alarms_per_hour,
+        window=options.window,
+    )
     payload = {
         "tool_version": __version__,
         "slope": float(slope),
@@ -89,9 +95,8 @@ def train_motion(
         "image_size": list(SIZE),
         "frame_interval_ns": frames.frame_interval_ns,
         "steering": {"field": frames.logs[0]["steering_field"]},
-        "threshold": calibration.threshold,
-        "window": {"k": calibration.k, "n": calibration.n},
-        "calibration": calibration.as_dict(),
+        **legacy_fields(detection),
+        "detection": detection,
         "provenance": {"logs": frames.logs, "options": asdict(options)},
     }
     save_model(out, "motion", payload)
@@ -109,7 +114,7 @@ class MotionMonitor:
         self.intercept = float(record["intercept"])
         self.stride = int(record["stride"])
         self.frame_interval_ns = int(record["frame_interval_ns"])
-        self.threshold, self.k, self.n = stored_trigger(record)
+        self.rule = stored_rule(record)
 
     @classmethod
     def load(cls, path: Path) -> MotionMonitor:

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate, stored_trigger
+from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import load_model, save_model
@@ -55,7 +55,7 @@ class RegressorOptions:
     lr: float = 1e-3
     seed: int = 0
     held_back_fraction: float = 0.2
-    false_alarm_rate: float = 0.01
+    false_alarms_per_hour: float = 1.0
     window: int = 10
     quiet: bool = False
 
@@ -112,8 +112,13 @@ def train_regressor(
             history.append(summary)
             bar.epoch(epoch + 1, summary)
     predicted = scale.low + (_predict(model, frames.images[held]) + 1) / 2 * scale.span
-    calibration = calibrate(
-        np.abs(frames.steering[held] - predicted), options.false_alarm_rate, options.window
+    residual = np.abs(frames.steering[held] - predicted)
+    detection = calibrate_monitor(
+        [residual[frames.log_index[held] == log] for log in np.unique(frames.log_index[held])],
+        None,
+        frames.frame_interval_ns,
+        options.false_alarms_per_hour,
+        window=options.window,
     )
     payload = {
         "tool_version": __version__,
@@ -125,9 +130,8 @@ def train_regressor(
         },
         "image_size": [SIZE, SIZE],
         "frame_interval_ns": frames.frame_interval_ns,
-        "threshold": calibration.threshold,
-        "window": {"k": calibration.k, "n": calibration.n},
-        "calibration": calibration.as_dict(),
+        **legacy_fields(detection),
+        "detection": detection,
         "provenance": {"logs": frames.logs, "options": asdict(options), "history": history},
     }
     save_model(out, "regressor", payload)
@@ -147,7 +151,7 @@ class RegressorMonitor:
             float(record["steering"]["low"]), float(record["steering"]["high"])
         )
         self.frame_interval_ns = int(record["frame_interval_ns"])
-        self.threshold, self.k, self.n = stored_trigger(record)
+        self.rule = stored_rule(record)
 
     @classmethod
     def load(cls, path: Path) -> RegressorMonitor:

@@ -16,36 +16,48 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from anomon_forensics.analysis import AnalyzeOptions, analyze_drive
-from anomon_forensics.detect import trigger
+from anomon_forensics.analysis import (
+    Analysis,
+    AnalyzeOptions,
+    SensorChannel,
+    SensorPart,
+    analyze_drive,
+)
+from anomon_forensics.detect import stored_rule
 from anomon_forensics.errors import UsageError
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.scoring.energy import CfamMonitor
+from anomon_forensics.triggers import TriggerRule
+
+from .labels import labels_path, read_labels
 
 
 class Baseline(Protocol):
     name: str
-    threshold: float
-    k: int
-    n: int
+    record: dict[str, Any]
+    frame_interval_ns: int
 
     def score_drive(
         self, path: Path, **drive: Any
     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]: ...
 
 
+#: Besides each channel's own rule, ``evaluate`` scores the paper's rule under this name.
+KOFN_SUFFIX = " (k-of-n)"
+
+
 @dataclass
 class MonitorScores:
-    """One monitor on one drive: ``deviation (F,)`` (NaN: not scored) and its trigger."""
+    """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
+    frames are over its threshold and when it is triggered, both ``(F,)``."""
 
     deviation: npt.NDArray[np.float64]
-    threshold: float
-    k: int
-    n: int
+    anomalous: npt.NDArray[np.bool_]
+    trigger: npt.NDArray[np.bool_]
 
-    @property
-    def trigger(self) -> npt.NDArray[np.bool_]:
-        return trigger(np.nan_to_num(self.deviation, nan=0.0) > self.threshold, self.k, self.n)
+    @classmethod
+    def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> MonitorScores:
+        return cls(deviation, rule.anomalous(deviation), rule.fires(deviation))
 
 
 @dataclass
@@ -133,29 +145,66 @@ def evaluate_drives(
     options: AnalyzeOptions | None = None,
     echo: Callable[[str], None] = print,
 ) -> EvaluationSet:
-    """Score every log that has a truth file; the others are listed in ``skipped``."""
+    """Score every log that has a simulator truth or a labels file (``labels.py``) beside it;
+    the others are listed in ``skipped``."""
     options = options or AnalyzeOptions()
-    with_truth = [log for log in logs if truth_path(log).is_file()]
-    skipped = [str(log) for log in logs if not truth_path(log).is_file()]
+
+    def known(log: Path) -> bool:
+        return truth_path(log).is_file() or labels_path(log) is not None
+
+    with_truth = [log for log in logs if known(log)]
+    skipped = [str(log) for log in logs if not known(log)]
     if not with_truth:
-        raise UsageError("none of the drives has a .truth.json beside it; nothing to evaluate")
-    monitors = [n for n, m in (("cfam", cfam), ("sfam", sfam)) if m is not None]
-    monitors += [b.name for b in baselines]
+        raise UsageError(
+            "none of the drives has a .truth.json or .labels.csv/.labels.json beside it; "
+            "nothing to evaluate"
+        )
     drives = []
     for number, log in enumerate(with_truth, start=1):
-        truth = read_truth(log)
+        labels = None if truth_path(log).is_file() else labels_path(log)
+        truth = read_truth(log) if labels is None else None
         analysis = analyze_drive(log, cfam, sfam, options)
         stamps = analysis.plan.stamp_ns
-        drive = ScoredDrive(log, str(truth["scenario"]), list(truth["fault_intervals"]), stamps)
-        for name, result in analysis.monitors.items():
-            drive.scores[name] = MonitorScores(
-                result.deviation, result.threshold, result.k, result.n
-            )
+        if labels is not None:
+            faults = read_labels(labels, int(stamps[0]) if stamps.size else 0)
+            scenario = "labelled" if faults else "nominal"
+        else:
+            assert truth is not None
+            faults, scenario = list(truth["fault_intervals"]), str(truth["scenario"])
+        drive = ScoredDrive(log, scenario, faults, stamps)
+        drive.scores.update(channel_scores(analysis))
         for baseline in baselines:
             at, values = baseline.score_drive(log, **options.drive_options())
-            drive.scores[baseline.name] = MonitorScores(
-                _on_frames(stamps, at, values), baseline.threshold, baseline.k, baseline.n
-            )
+            rule = stored_rule(baseline.record, "deviation", options.trigger)
+            assert rule is not None  # every model file has a deviation rule
+            rule = rule.at_interval(analysis.frame_interval_ns)
+            drive.scores[baseline.name] = MonitorScores.of(_on_frames(stamps, at, values), rule)
         drives.append(drive)
         echo(f"[{number}/{len(with_truth)}] {log.name}: {drive.scenario}, {stamps.size} frames")
+    monitors = list(drives[0].scores) if drives else []
     return EvaluationSet(drives, monitors, skipped)
+
+
+def channel_scores(analysis: Analysis) -> dict[str, MonitorScores]:
+    """Every channel of an analysis under its own rule, and under k-of-n where that differs."""
+    out: dict[str, MonitorScores] = {}
+    interval = analysis.frame_interval_ns
+    for name, result in analysis.monitors.items():
+        out[name] = MonitorScores(result.deviation, result.anomalous, result.trigger)
+        kofn = stored_rule(result.model, "deviation", "k-of-n")
+        if kofn is not None and result.rule.rule != "k-of-n":
+            out[name + KOFN_SUFFIX] = MonitorScores.of(result.deviation, kofn.at_interval(interval))
+    sensor = analysis.sensor
+    if sensor is not None:
+        out["sensor"] = MonitorScores(sensor.deviation, sensor.anomalous, sensor.trigger)
+        parts = []
+        for part in sensor.parts:
+            kofn = stored_rule(analysis.monitors[part.monitor].model, "sensor", "k-of-n")
+            if kofn is not None and part.rule.rule != "k-of-n":
+                parts.append(SensorPart(part.monitor, part.score, kofn.at_interval(interval)))
+        if parts:
+            kofn_channel = SensorChannel(parts)
+            out["sensor" + KOFN_SUFFIX] = MonitorScores(
+                kofn_channel.deviation, kofn_channel.anomalous, kofn_channel.trigger
+            )
+    return out

@@ -26,13 +26,15 @@ import numpy as np
 from anomon_forensics.folders import replace_folder, staging_for
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
+from .labels import CLASS_CHANNEL
 from .metrics import alarm_onsets, event_outcome, hit_rate, roc_auc, roc_curve
-from .run import EvaluationSet
+from .run import KOFN_SUFFIX, EvaluationSet
 
 GRACE_S = 0.5
 LABELS = {
     "cfam": "CFAM",
     "sfam": "SFAM",
+    "sensor": "sensor health",
     "regressor": "steering regressor",
     "motion": "image motion",
 }
@@ -69,8 +71,19 @@ class NominalRow:
 RIVAL_OF = {"regressor": "cfam", "motion": "sfam"}
 
 
+def label(channel: str) -> str:
+    """``cfam (k-of-n)`` -> ``CFAM (k-of-n)``."""
+    base, _, rest = channel.partition(" ")
+    return " ".join([LABELS.get(base, base), rest]).strip()
+
+
 def _expected(monitor: str, scenario: str) -> bool:
-    return RIVAL_OF.get(monitor, monitor) in SCENARIOS.get(scenario, ("", ()))[1]
+    """Whether faults of ``scenario`` (a simulator scenario, or a labelled fault class) are
+    ``monitor``'s, or its rival's, to catch."""
+    base = RIVAL_OF.get(monitor.partition(" ")[0], monitor.partition(" ")[0])
+    if scenario in SCENARIOS:
+        return base in SCENARIOS[scenario][1]
+    return CLASS_CHANNEL.get(scenario) == base
 
 
 def fault_kinds(evaluation: EvaluationSet) -> list[str]:
@@ -130,7 +143,7 @@ def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
         scores = [d.scores[monitor] for d in nominal]
         scored = [s.deviation[np.isfinite(s.deviation)] for s in scores]
         frames = int(sum(v.size for v in scored))
-        over = sum(int((v > s.threshold).sum()) for v, s in zip(scored, scores, strict=True))
+        over = sum(int(s.anomalous.sum()) for s in scores)
         alarms = sum(alarm_onsets(s.trigger) for s in scores)
         rows.append(
             NominalRow(
@@ -159,7 +172,7 @@ def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
     ]
     for row in detections:
         lines.append(
-            f"| {LABELS.get(row.monitor, row.monitor)} | {row.scenario} | {row.fault_class} "
+            f"| {label(row.monitor)} | {row.scenario} | {row.fault_class} "
             f"| {'yes' if row.expected else ''} | {row.detected}/{row.windows} "
             f"| {_number(row.recall, 2)} | {_number(row.median_latency_s, 2)} "
             f"| {_number(row.frame_auroc)} | {_number(row.hit_rate_at_1pct_fpr, 2)} |"
@@ -172,7 +185,7 @@ def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
     ]
     for n in nominal:
         lines.append(
-            f"| {LABELS.get(n.monitor, n.monitor)} | {n.drives} | {n.hours:.2f} "
+            f"| {label(n.monitor)} | {n.drives} | {n.hours:.2f} "
             f"| {_number(100 * n.frames_over_threshold, 2)} % | {n.false_alarms} "
             f"| {_number(n.false_alarms_per_hour, 1)} |"
         )
@@ -189,13 +202,15 @@ def roc_figure(evaluation: EvaluationSet) -> Any:
     )
     for ax, kind in zip(axes.flat, kinds, strict=False):
         for monitor in evaluation.monitors:
+            if monitor.endswith(KOFN_SUFFIX):  # the same scores as under the channel's own rule
+                continue
             negative = evaluation.nominal_scores(monitor)
             positive = evaluation.fault_scores(monitor, kind)
             if positive.size == 0 or negative.size == 0:
                 continue
             fpr, tpr = roc_curve(positive, negative)
             auc = roc_auc(positive, negative)
-            ax.plot(fpr, tpr, label=f"{LABELS.get(monitor, monitor)} {auc:.2f}")
+            ax.plot(fpr, tpr, label=f"{label(monitor)} {auc:.2f}")
         ax.plot([0, 1], [0, 1], color="0.8", linewidth=0.8)
         ax.set_title(kind, fontsize=10)
         ax.set_xlabel("false-positive rate (nominal frames)", fontsize=8)

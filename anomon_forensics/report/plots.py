@@ -83,8 +83,17 @@ def timeline(
             label="trigger",
             step="mid",
         )
-        axis.set_ylabel(f"{name} deviation")
-        axis.set_title(f"{name}: |recorded - best candidate|", fontsize=9, loc="left")
+        if name == "SENSOR":
+            axis.set_ylabel("sensor score")
+            axis.set_title(
+                "sensor health: the curves' fit, flatness and change against nominal driving "
+                "(threshold 1)",
+                fontsize=9,
+                loc="left",
+            )
+        else:
+            axis.set_ylabel(f"{name} deviation")
+            axis.set_title(f"{name}: |recorded - best candidate|", fontsize=9, loc="left")
         axis.legend(fontsize=7, loc="upper right", ncols=4)
     axes[-1].set_xlabel("time from first frame (s)")
     for axis in axes:

@@ -17,13 +17,21 @@ import jinja2
 import numpy as np
 
 from anomon_forensics import __version__
-from anomon_forensics.analysis import HISTORY, Analysis, Incident
+from anomon_forensics.alarm_rate import FalseAlarmEstimate
+from anomon_forensics.analysis import (
+    HISTORY,
+    Analysis,
+    Incident,
+    SensorChannel,
+    expected_false_alarms,
+)
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.folders import replace_folder, staging_for
 from anomon_forensics.models.checkpoint import file_sha256
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.train.data import path_sha256
+from anomon_forensics.triggers import alarms
 
 from . import plots
 
@@ -82,13 +90,21 @@ def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> 
                 "final_losses": provenance["final_losses"],
             },
         }
+    for name, channel in analysis.channels().items():
+        fired = channel.trigger
+        rules = (
+            [p.rule for p in channel.parts]
+            if isinstance(channel, SensorChannel)
+            else [channel.rule]
+        )
         monitor_info[name] = {
-            "frames_scored": int(result.scored.sum()),
-            "anomalous_frames": int(result.anomalous.sum()),
-            "triggered_frames": int(result.trigger.sum()),
-            "threshold": float(result.threshold),
-            "k": int(result.k),
-            "n": int(result.n),
+            "frames_scored": int(channel.scored.sum()),
+            "anomalous_frames": int(channel.anomalous.sum()),
+            "triggered_frames": int(fired.sum()),
+            "alarms": alarms(fired),
+            "threshold": float(channel.threshold),
+            "trigger": [r.as_dict() for r in rules],
+            "trigger_text": "; ".join(r.describe() for r in rules),
         }
     return {
         "schema_version": SCHEMA_VERSION,
@@ -114,11 +130,43 @@ def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> 
         },
         "models": model_info,
         "monitors": monitor_info,
+        "false_alarms": false_alarm_summary(expected_false_alarms(analysis)),
         "incidents": [incident.as_dict() for incident in analysis.incidents],
         "data_quality": plan.quality.as_dict(),
         "warnings": analysis.warnings,
         "verdict": "incident" if analysis.incidents else "pass",
         "command": command,
+    }
+
+
+def false_alarm_summary(estimates: dict[str, FalseAlarmEstimate | None]) -> dict[str, Any]:
+    """Every channel's expected false alarms per hour, and all of them together (the sum of
+    the estimates and of the interval ends; unknown where a model has no estimate)."""
+    known = {name: e for name, e in estimates.items() if e is not None}
+    channels: dict[str, Any] = {
+        name: (None if e is None else {**e.as_dict(), "text": e.sentence()})
+        for name, e in estimates.items()
+    }
+    if not known or len(known) < len(estimates):
+        return {"channels": channels, "expected_per_hour": None, "text": "not estimated"}
+    per_hour = sum(e.per_hour for e in known.values())
+    low = sum(e.low for e in known.values())
+    high = sum(e.high for e in known.values())
+    minutes = min(e.minutes for e in known.values())
+    text = (
+        f"expected false alarms per hour: {per_hour:.2g}, 90 % interval {low:.2g}-{high:.2g}, "
+        f"from {minutes:.0f} min of nominal driving"
+    )
+    unsupported = [f"{name}: {e.note}" for name, e in known.items() if not e.supported]
+    return {
+        "channels": channels,
+        "expected_per_hour": per_hour,
+        "low": low,
+        "high": high,
+        "minutes": minutes,
+        "supported": not unsupported,
+        "notes": unsupported,
+        "text": text,
     }
 
 
@@ -151,8 +199,17 @@ def write_frames_csv(analysis: Analysis, target: Path) -> None:
         columns[f"{name}_best"] = np.round(result.best, 6)
         columns[f"{name}_deviation"] = np.round(result.deviation, 6)
         columns[f"{name}_anomaly"] = result.anomalous.astype(int)
-        fired |= result.trigger
+    channels = analysis.channels()
+    for channel in channels.values():
+        fired |= channel.trigger
     columns["trigger"] = fired.astype(int)
+    # Columns added after the first contract, at the end so the earlier ones keep their places.
+    sensor = analysis.sensor
+    columns["sensor_score"] = np.nan if sensor is None else np.round(sensor.deviation, 6)
+    columns["sensor_anomaly"] = 0 if sensor is None else sensor.anomalous.astype(int)
+    for name in ("cfam", "sfam", "sensor"):
+        found = channels.get(name)
+        columns[f"{name}_trigger"] = 0 if found is None else found.trigger.astype(int)
     pd.DataFrame(columns).to_csv(target, index=False, float_format="%.6g")
 
 
@@ -301,8 +358,8 @@ def write_report(
 
 def _timeline(analysis: Analysis, figures: Path) -> None:
     rows = [
-        (name.upper(), result.deviation, result.threshold, result.trigger)
-        for name, result in analysis.monitors.items()
+        (name.upper(), channel.deviation, channel.threshold, channel.trigger)
+        for name, channel in analysis.channels().items()
     ]
     spans = [(i.start_s, i.end_s) for i in analysis.incidents]
     figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans)

@@ -28,7 +28,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from anomon_forensics.detect import stored_trigger
 from anomon_forensics.models.sfam import PredNet, PredNetState
 
 from .ssim import dssim, ssim_candidates
@@ -342,7 +341,6 @@ class SfamMonitor:
         self.image_size = (config.width, config.height)
         self.frame_interval_ns = int(record["frame_interval_ns"])  # type: ignore[call-overload]
         self.set_grid(int(steering["grid_size"]))
-        self.threshold, self.k, self.n = stored_trigger(record)
 
     @classmethod
     def load(cls, path: str | object, device: str = "cpu") -> SfamMonitor:

@@ -16,7 +16,6 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
-from anomon_forensics.detect import stored_trigger
 from anomon_forensics.models.cfam import Discriminator
 
 
@@ -127,7 +126,6 @@ class CfamMonitor:
         self.scale = SteeringScale(float(steering["low"]), float(steering["high"]))
         self.image_size = (config.image_size, config.image_size)
         self.set_grid(int(steering["grid_size"]))
-        self.threshold, self.k, self.n = stored_trigger(record)
 
     @classmethod
     def load(cls, path: str | object, device: str = "cpu") -> CfamMonitor:

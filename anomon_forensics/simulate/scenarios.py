@@ -16,9 +16,9 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "actuator-stuck": ("system", ("sfam",)),
     "actuator-bias": ("system", ("sfam",)),
     "low-friction": ("system", ("sfam",)),
-    "frozen-camera": ("sensor", ("sfam",)),
-    "blackout": ("sensor", ("cfam", "sfam")),
-    "noise": ("sensor", ("cfam", "sfam")),
+    "frozen-camera": ("sensor", ("sensor",)),
+    "blackout": ("sensor", ("sensor",)),
+    "noise": ("sensor", ("sensor",)),
 }
 
 #: Where a fault placed on a bend's entry starts, relative to the bend (m).

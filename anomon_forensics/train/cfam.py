@@ -13,7 +13,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from anomon_forensics.detect import calibrate
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
 from anomon_forensics.models.checkpoint import save_model
@@ -22,6 +21,7 @@ from anomon_forensics.scoring.energy import EnergyScorer, images_to_tensor, scor
 
 from .common import (
     fingerprint,
+    held_back_detection,
     keep_if_best,
     load_resume,
     model_payload,
@@ -41,7 +41,7 @@ class CfamTrainOptions:
     seed: int = 0
     device: str = "cpu"
     held_back_fraction: float = 0.2
-    false_alarm_rate: float = 0.01
+    false_alarms_per_hour: float = 1.0
     window: int = 10
     grid_size: int = 15
     augment: bool = True
@@ -222,7 +222,15 @@ def train_cfam(
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
     step = float(grid_values[1] - grid_values[0])  # a curve's resolution: no threshold under it
-    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window, step)
+    detection = held_back_detection(
+        frames.log_index[trainer.val_index],
+        scores.deviation,
+        curves,
+        frames.frame_interval_ns,
+        options.false_alarms_per_hour,
+        step,
+        options.window,
+    )
     payload = model_payload(
         config=config.as_dict(),
         state_dict=trainer.discriminator.cpu().state_dict(),
@@ -231,7 +239,7 @@ def train_cfam(
         frames=frames,
         image_size=[config.image_size, config.image_size],
         frame_interval_ns=frames.frame_interval_ns,
-        calibration=calibration,
+        detection=detection,
         options=options,
         epochs=trainer.epoch,
         history=trainer.history,

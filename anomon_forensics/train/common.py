@@ -6,10 +6,12 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 import torch
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import Calibration
+from anomon_forensics.detect import calibrate_monitor, legacy_fields
 from anomon_forensics.models.steering import SteeringScale
 
 from .data import FrameSet
@@ -59,7 +61,7 @@ def model_payload(
     frames: FrameSet,
     image_size: list[int],
     frame_interval_ns: int,
-    calibration: Calibration,
+    detection: dict[str, Any],
     options: Any,
     epochs: int,
     history: list[dict[str, float]],
@@ -78,10 +80,8 @@ def model_payload(
         },
         "image_size": image_size,
         "frame_interval_ns": frame_interval_ns,
-        "threshold": calibration.threshold,
-        # Held-back frames are scored at the logs' own frame interval.
-        "window": {"k": calibration.k, "n": calibration.n, "interval_ns": frames.frame_interval_ns},
-        "calibration": calibration.as_dict(),
+        **legacy_fields(detection),
+        "detection": detection,
         "provenance": {
             "logs": frames.logs,
             "epochs": epochs,
@@ -93,3 +93,26 @@ def model_payload(
         },
         **extra,
     }
+
+
+def held_back_detection(
+    log_index: npt.NDArray[np.int64],
+    deviation: npt.NDArray[np.float64],
+    curves: npt.NDArray[np.floating],
+    interval_ns: int,
+    per_hour: float,
+    floor: float,
+    window: int,
+) -> dict[str, Any]:
+    """The ``detection`` section calibrated on held-back frames ``(V,)`` in time order, split
+    by the log they come from (``log_index``) so that no trigger spans two drives."""
+    logs = np.unique(log_index)
+    parts = [log_index == log for log in logs]
+    return calibrate_monitor(
+        [deviation[p] for p in parts],
+        [curves[p] for p in parts],
+        interval_ns,
+        per_hour,
+        floor=floor,
+        window=window,
+    )

@@ -28,7 +28,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from anomon_forensics.detect import calibrate
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
@@ -40,6 +39,7 @@ from anomon_forensics.scoring.ssim import dssim, ssim
 
 from .common import (
     fingerprint,
+    held_back_detection,
     keep_if_best,
     load_resume,
     model_payload,
@@ -62,7 +62,7 @@ class SfamTrainOptions:
     seed: int = 0
     device: str = "cpu"
     held_back_fraction: float = 0.2
-    false_alarm_rate: float = 0.01
+    false_alarms_per_hour: float = 1.0
     window: int = 10
     grid_size: int = 15
     #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
@@ -264,6 +264,8 @@ class SfamTrainer:
             "copy_last": np.concatenate(copy),
             "predicted": np.concatenate(recorded_dssim),
             "recorded": np.concatenate(recorded),
+            "log_index": self.frames.log_index[ends],
+            "ends": ends,
         }
 
     def validate(self) -> dict[str, float]:
@@ -328,7 +330,18 @@ def train_sfam(
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     step = float(held["grid"][1] - held["grid"][0])  # a curve's resolution: no threshold under it
-    calibration = calibrate(scores.deviation, options.false_alarm_rate, options.window, step)
+    # Calibrate at the model's own interval, as analyze reads a log with SFAM alone: every
+    # stride-th held-back transition of each log.
+    at_stride = (held["ends"] - held["ends"][0]) % options.stride == 0
+    detection = held_back_detection(
+        held["log_index"][at_stride],
+        scores.deviation[at_stride],
+        held["curves"][at_stride],
+        frames.frame_interval_ns * options.stride,
+        options.false_alarms_per_hour,
+        step,
+        options.window,
+    )
     payload = model_payload(
         config=config.as_dict(),
         state_dict=trainer.model.cpu().state_dict(),
@@ -337,7 +350,7 @@ def train_sfam(
         frames=frames,
         image_size=[config.width, config.height],
         frame_interval_ns=frames.frame_interval_ns * options.stride,
-        calibration=calibration,
+        detection=detection,
         options=options,
         epochs=trainer.epoch,
         history=trainer.history,

@@ -1,0 +1,249 @@
+"""Calibrate a channel's trigger for a number of false alarms per hour of nominal driving.
+
+For each candidate rule (CUSUM at several reference levels, or k-of-n for every k), the
+alarm level is set where the tail fitted to the nominal evidence's episode peaks (``tail.py``)
+expects the target rate; of those, the rule most sensitive to a persistent fault is kept: the
+one alarming on the smallest constant score within :data:`HORIZON_S`. The estimate is stored
+with a bootstrap interval, the minutes of driving it rests on, and a leave-one-drive-out check
+(each drive in turn is left out, the rest calibrate, and its alarms are counted).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .tail import TailFit, fit_tail, rate_interval
+from .triggers import TriggerRule, alarms, cusum, kth_largest
+
+FloatArray = npt.NDArray[np.float64]
+
+#: A persistent fault should alarm within this time: the sensitivity the rules are ranked by.
+HORIZON_S = 1.0
+#: CUSUM reference levels tried, as quantiles of the nominal frames' scores.
+CUSUM_QUANTILES = (0.8, 0.9, 0.95)
+#: The CUSUM must gather at least this much evidence (in reference units) to alarm.
+MIN_CUSUM_LEVEL = 1.0
+#: k-of-n episodes are runs of the window's k-th largest score over this quantile of it.
+KOFN_EPISODE_QUANTILE = 0.9
+#: An estimate whose interval or leave-one-out rate exceeds the target this many times over
+#: is not supported by the data.
+SUPPORT_FACTOR = 5.0
+
+
+def episode_peaks(statistics: Sequence[FloatArray], base: float) -> FloatArray:
+    """``(P,)`` the peak of every maximal run of ``statistic > base``, run by run and drive by
+    drive (a run never spans two drives)."""
+    peaks: list[FloatArray] = []
+    for statistic in statistics:
+        above = statistic > base
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], above.astype(np.int8), [0]])))
+        if edges.size:
+            peaks.append(np.maximum.reduceat(statistic, edges[::2])[: edges.size // 2])
+    return np.concatenate(peaks) if peaks else np.zeros(0)
+
+
+@dataclass(frozen=True)
+class FalseAlarmEstimate:
+    """Expected false alarms per hour of a calibrated rule on nominal driving like the
+    calibration's, with a 90 % interval, the driving it rests on and the leave-one-out check."""
+
+    target_per_hour: float
+    per_hour: float
+    low: float
+    high: float
+    minutes: float
+    drives: int
+    episodes: int
+    leave_one_out_alarms: int | None
+    leave_one_out_minutes: float | None
+    supported: bool
+    note: str
+
+    @property
+    def leave_one_out_per_hour(self) -> float | None:
+        if not self.leave_one_out_minutes or self.leave_one_out_alarms is None:
+            return None
+        return self.leave_one_out_alarms / (self.leave_one_out_minutes / 60.0)
+
+    def sentence(self) -> str:
+        text = (
+            f"expected false alarms per hour: {self.per_hour:.2g}, 90 % interval "
+            f"{self.low:.2g}-{self.high:.2g}, from {self.minutes:.0f} min of nominal driving"
+        )
+        return text + (f" ({self.note})" if self.note else "")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "leave_one_out_per_hour": self.leave_one_out_per_hour}
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> FalseAlarmEstimate:
+        names = cls.__dataclass_fields__
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+
+@dataclass(frozen=True)
+class ChannelCalibration:
+    rule: TriggerRule
+    estimate: FalseAlarmEstimate
+    #: The smallest constant score that alarms within HORIZON_S.
+    sensitivity: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "trigger": self.rule.as_dict(),
+            "false_alarms": self.estimate.as_dict(),
+            "sensitivity": self.sensitivity,
+        }
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    rule: TriggerRule
+    #: The CUSUM's reference quantile, or k.
+    choice: float
+    tail: TailFit
+    statistics: list[FloatArray]
+
+
+def _cusum_candidate(
+    scores: list[FloatArray], quantile: float, per_hour: float, hours: float, floor: float, ns: int
+) -> _Candidate:
+    pooled = np.concatenate([s[np.isfinite(s)] for s in scores])
+    reference = max(floor, float(np.quantile(pooled, quantile)), 1e-12)
+    statistics = [cusum(s, reference) for s in scores]
+    tail = fit_tail(episode_peaks(statistics, 0.0), hours)
+    level = max(MIN_CUSUM_LEVEL, tail.level_for(per_hour))
+    return _Candidate(
+        TriggerRule("cusum", reference, level, interval_ns=ns), quantile, tail, statistics
+    )
+
+
+def _kofn_candidate(
+    scores: list[FloatArray], k: int, n: int, per_hour: float, hours: float, floor: float, ns: int
+) -> _Candidate:
+    statistics = [kth_largest(s, k, n) for s in scores]
+    pooled = np.concatenate(statistics)
+    base = float(np.quantile(pooled, KOFN_EPISODE_QUANTILE))
+    tail = fit_tail(episode_peaks(statistics, base), hours)
+    threshold = max(floor, tail.level_for(per_hour), base)
+    return _Candidate(TriggerRule("k-of-n", threshold, 0.0, k, n, ns), float(k), tail, statistics)
+
+
+def _sensitivity(rule: TriggerRule, frames_per_horizon: float) -> float:
+    if rule.rule == "cusum":
+        return rule.reference * (1.0 + rule.level / max(frames_per_horizon, 1.0))
+    return rule.reference if rule.k <= max(frames_per_horizon, 1.0) else math.inf
+
+
+def _fit(
+    scores: list[FloatArray],
+    rule: str,
+    per_hour: float,
+    floor: float,
+    interval_ns: int,
+    window: int,
+    choice: float | None = None,
+) -> list[_Candidate]:
+    """Every candidate of ``rule`` (only ``choice``, a quantile or k, when given)."""
+    hours = sum(int(np.isfinite(s).sum()) for s in scores) * interval_ns / 3.6e12
+    if rule == "cusum":
+        quantiles = CUSUM_QUANTILES if choice is None else (choice,)
+        return [_cusum_candidate(scores, q, per_hour, hours, floor, interval_ns) for q in quantiles]
+    ks = range(1, window + 1) if choice is None else (int(choice),)
+    return [_kofn_candidate(scores, k, window, per_hour, hours, floor, interval_ns) for k in ks]
+
+
+def _leave_one_out(
+    scores: list[FloatArray],
+    rule: str,
+    choice: float,
+    per_hour: float,
+    floor: float,
+    interval_ns: int,
+    window: int,
+) -> tuple[int, float] | None:
+    """Alarms on each drive left out while the others calibrate, and those drives' minutes."""
+    if len(scores) < 2:
+        return None
+    count, frames = 0, 0
+    for index, left_out in enumerate(scores):
+        rest = [s for i, s in enumerate(scores) if i != index]
+        if not any(np.isfinite(s).any() for s in rest) or not np.isfinite(left_out).any():
+            continue
+        (candidate,) = _fit(rest, rule, per_hour, floor, interval_ns, window, choice)
+        count += alarms(candidate.rule.fires(left_out))
+        frames += int(np.isfinite(left_out).sum())
+    return count, frames * interval_ns / 6e10
+
+
+def calibrate_channel(
+    scores: Sequence[FloatArray],
+    interval_ns: int,
+    per_hour: float,
+    *,
+    rule: str = "cusum",
+    floor: float = 0.0,
+    window: int = 10,
+) -> ChannelCalibration:
+    """Calibrate ``rule`` on the nominal ``scores`` (one ``(F,)`` array per drive, NaN where
+    unscored) for ``per_hour`` false alarms per hour; no reference or threshold under
+    ``floor``."""
+    drives = [np.asarray(s, dtype=np.float64) for s in scores if np.isfinite(s).any()]
+    if not drives:
+        raise ValueError("no scored nominal frame to calibrate on")
+    frames_per_horizon = HORIZON_S * 1e9 / interval_ns
+    candidates = _fit(drives, rule, per_hour, floor, interval_ns, window)
+    best = min(candidates, key=lambda c: _sensitivity(c.rule, frames_per_horizon))
+    level = best.rule.level if rule == "cusum" else best.rule.reference
+    tail = best.tail
+    expected = tail.rate(level)
+    low, high = rate_interval(tail.peaks, tail.hours, level)
+    check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
+    minutes = tail.hours * 60.0
+    estimate = FalseAlarmEstimate(
+        target_per_hour=per_hour,
+        per_hour=expected,
+        low=low,
+        high=high,
+        minutes=minutes,
+        drives=len(drives),
+        episodes=tail.exceedances,
+        leave_one_out_alarms=None if check is None else check[0],
+        leave_one_out_minutes=None if check is None else check[1],
+        supported=True,
+        note="",
+    )
+    note = support_note(estimate, tail.fitted, int(tail.peaks.size))
+    estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})
+    return ChannelCalibration(best.rule, estimate, _sensitivity(best.rule, frames_per_horizon))
+
+
+def support_note(estimate: FalseAlarmEstimate, fitted: bool, episodes: int) -> str:
+    """Why the data cannot support the target, in plain words; empty when it can."""
+    target = f"{estimate.target_per_hour:g} false alarm(s) per hour"
+    if not fitted:
+        return (
+            f"the data cannot support {target}: {episodes} episodes of nominal evidence in "
+            f"{estimate.minutes:.0f} min are too few to extrapolate; the level is set above "
+            "the highest seen; calibrate on more nominal driving"
+        )
+    limit = SUPPORT_FACTOR * estimate.target_per_hour
+    if estimate.high > limit:
+        return (
+            f"the data cannot support {target}: its 90 % interval reaches "
+            f"{estimate.high:.2g} per hour from {estimate.minutes:.0f} min of nominal driving; "
+            "calibrate on more nominal driving"
+        )
+    held_out = estimate.leave_one_out_per_hour
+    if held_out is not None and held_out > limit and (estimate.leave_one_out_alarms or 0) >= 2:
+        return (
+            f"the data cannot support {target}: drives left out of the calibration in turn "
+            f"raised {held_out:.2g} per hour; calibrate on more nominal driving"
+        )
+    return ""

@@ -1,0 +1,168 @@
+"""Peaks over threshold: how often a nominal score's rare excursions go higher than any seen.
+
+The exceedances of a statistic's episode peaks over a high base level follow a generalized
+Pareto distribution (Pickands-Balkema-de Haan; used for streaming anomaly thresholds by SPOT,
+Siffer et al., KDD 2017). Fitted by maximum likelihood, it extrapolates the rate of alarms at
+levels that a few minutes of nominal driving never reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Fewest exceedances a tail is fitted on; fewer make the fit a guess.
+MIN_EXCEEDANCES = 10
+#: Share of the episode peaks taken as exceedances (at least MIN_EXCEEDANCES, at most 200).
+EXCEEDANCE_SHARE = 0.2
+#: The shape is kept inside this range: beyond it one extreme peak decides the whole fit.
+SHAPE_RANGE = (-0.5, 1.0)
+
+
+def gpd_log_likelihood(excess: FloatArray, shape: float, scale: float) -> float:
+    """Log-likelihood of ``excess (E,) >= 0`` under GPD(shape, scale)."""
+    if scale <= 0:
+        return -math.inf
+    if abs(shape) < 1e-9:
+        return float(-excess.size * math.log(scale) - excess.sum() / scale)
+    terms = 1.0 + shape * excess / scale
+    if (terms <= 0).any():
+        return -math.inf
+    return float(-excess.size * math.log(scale) - (1.0 + 1.0 / shape) * np.log(terms).sum())
+
+
+def fit_gpd(excess: FloatArray) -> tuple[float, float]:
+    """Maximum-likelihood ``(shape, scale)`` of a GPD fitted to ``excess (E,) > 0``.
+
+    Grimshaw's reduction: with ``theta = shape / scale`` the likelihood's maximum over the
+    other parameter has the closed form ``shape = mean(log(1 + theta * excess))``, so the fit is
+    a one-dimensional search over ``theta``, here on a dense grid refined once."""
+    excess = np.asarray(excess, dtype=np.float64)
+    mean = float(excess.mean())
+    if mean <= 0:
+        return 0.0, 1e-12
+    top = float(excess.max())
+
+    def profile(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+        logs = np.log1p(theta[:, None] * excess[None, :]).mean(axis=1)  # shape for each theta
+        shape = np.clip(logs, *SHAPE_RANGE)
+        scale = np.where(np.abs(theta) > 1e-12, shape / np.where(theta == 0, 1, theta), mean)
+        return shape, scale
+
+    def best_of(theta: FloatArray) -> tuple[float, float, float]:
+        shape, scale = profile(theta)
+        scores = [
+            gpd_log_likelihood(excess, float(k), float(s)) if s > 0 else -math.inf
+            for k, s in zip(shape, scale, strict=True)
+        ]
+        index = int(np.argmax(scores))
+        return float(theta[index]), float(shape[index]), float(scale[index])
+
+    negative = -(1.0 - np.geomspace(1e-4, 1.0, 120)[::-1][:-1]) / top  # (-1/top, 0)
+    positive = np.geomspace(1e-4, 1e3, 160) / mean
+    theta, _, _ = best_of(np.concatenate([negative, [0.0], positive]))
+    fine = np.linspace(theta * 0.9, theta * 1.1, 41)  # refine around the coarse maximum
+    _, shape, scale = best_of(np.concatenate([fine[fine > -1.0 / top], [theta]]))
+    if gpd_log_likelihood(excess, 0.0, mean) >= gpd_log_likelihood(excess, shape, scale):
+        return 0.0, mean  # the exponential tail (shape 0) fits at least as well
+    return shape, scale
+
+
+def gpd_survival(excess: FloatArray | float, shape: float, scale: float) -> FloatArray:
+    """P(X > excess) under GPD(shape, scale); ``excess >= 0``."""
+    x = np.maximum(np.asarray(excess, dtype=np.float64), 0.0)
+    if abs(shape) < 1e-9:
+        return np.asarray(np.exp(-x / scale))
+    base = np.maximum(1.0 + shape * x / scale, 0.0)
+    return np.asarray(np.where(base > 0, base ** (-1.0 / shape), 0.0))
+
+
+@dataclass(frozen=True)
+class TailFit:
+    """The rate of episodes whose peak exceeds a level: empirical up to the base level ``base``,
+    a fitted GPD above it. ``peaks`` are every episode's peak, ``hours`` the driving they came
+    from."""
+
+    peaks: FloatArray
+    hours: float
+    base: float
+    exceedances: int
+    shape: float
+    scale: float
+
+    @property
+    def fitted(self) -> bool:
+        return self.exceedances >= MIN_EXCEEDANCES
+
+    def rate(self, level: float) -> float:
+        """Episodes per hour whose peak exceeds ``level``."""
+        if self.hours <= 0:
+            return math.inf
+        if level < self.base or not self.fitted:
+            return float(np.count_nonzero(self.peaks > level) / self.hours)
+        base_rate = self.exceedances / self.hours
+        return float(base_rate * gpd_survival(level - self.base, self.shape, self.scale))
+
+    def level_for(self, per_hour: float) -> float:
+        """The lowest level whose episodes exceed it at most ``per_hour`` times an hour."""
+        if self.peaks.size == 0:
+            return 0.0
+        if not self.fitted:  # no tail to extrapolate: above everything seen, by a margin
+            top = float(self.peaks.max())
+            return top + max(abs(top), 1e-9) * 0.5
+        base_rate = self.exceedances / self.hours
+        if per_hour >= base_rate:
+            ordered = np.sort(self.peaks)[::-1]
+            allowed = math.floor(per_hour * self.hours)
+            return float(ordered[min(allowed, ordered.size - 1)])
+        ratio = base_rate / per_hour
+        if abs(self.shape) < 1e-9:
+            return self.base + self.scale * math.log(ratio)
+        if self.shape < 0:  # a bounded tail: never above its end point
+            end = self.base - self.scale / self.shape
+            return min(end, self.base + self.scale / self.shape * (ratio**self.shape - 1.0))
+        return self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
+
+
+def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
+    """Fit the tail of episode ``peaks (P,)`` observed over ``hours`` of driving."""
+    peaks = np.sort(np.asarray(peaks, dtype=np.float64))
+    count = peaks.size
+    take = min(count - 1, max(MIN_EXCEEDANCES, min(200, round(EXCEEDANCE_SHARE * count))))
+    if take < MIN_EXCEEDANCES:
+        return TailFit(peaks, hours, float(peaks.max(initial=0.0)), 0, 0.0, 1.0)
+    base = float(peaks[count - take - 1])
+    excess = peaks[count - take :] - base
+    excess = excess[excess > 0]
+    if excess.size < MIN_EXCEEDANCES:
+        return TailFit(peaks, hours, float(peaks.max()), 0, 0.0, 1.0)
+    shape, scale = fit_gpd(excess)
+    return TailFit(peaks, hours, base, int(excess.size), shape, scale)
+
+
+def rate_interval(
+    peaks: FloatArray,
+    hours: float,
+    level: float,
+    coverage: float = 0.9,
+    resamples: int = 200,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """A bootstrap interval of the rate of episodes over ``level``: the episodes are resampled
+    (their number Poisson about the observed one) and the tail fitted again each time."""
+    rng = np.random.default_rng(seed)
+    rates = []
+    for _ in range(resamples):
+        count = int(rng.poisson(peaks.size))
+        if count == 0:
+            rates.append(0.0)
+            continue
+        rates.append(fit_tail(rng.choice(peaks, count, replace=True), hours).rate(level))
+    tail = (1.0 - coverage) / 2
+    low, high = np.quantile(np.asarray(rates), [tail, 1.0 - tail])
+    return float(low), float(high)

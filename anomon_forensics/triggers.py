@@ -1,0 +1,151 @@
+"""Trigger rules: when a channel's per-frame score becomes an alarm.
+
+``cusum`` (default): a one-sided CUSUM (Page 1954) on the score normalised by its reference
+level ``r``: ``S_t = max(0, S_{t-1} + g (x_t / r - 1))``, alarm while ``S_t >= h``. A frame at
+the reference adds nothing, one below it takes evidence away, one far above it alarms at once
+(``x >= r (1 + h / g)``), and a small persistent excess alarms after ``h / (g (x / r - 1))``
+frames. ``g`` is the ratio of the analysed to the calibrated frame interval, so the evidence
+grows at the same rate per second at any frame rate.
+
+``k-of-n`` (the paper's Fig. 4): alarm while at least ``k`` of the last ``n`` frames exceed the
+threshold ``r``.
+
+Unscored frames (NaN) add no evidence: they count as a score of zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+RULES = ("cusum", "k-of-n")
+
+
+def cusum(score: FloatArray, reference: float, gain: float = 1.0) -> FloatArray:
+    """``(F,)`` the one-sided CUSUM statistic of ``score (F,)``, by Lindley's recursion in
+    closed form: with ``C`` the running sum of the increments,
+    ``S_t = C_t - min(0, min C_{..t})``."""
+    increments = gain * (np.nan_to_num(score, nan=0.0) / max(reference, 1e-12) - 1.0)
+    total = np.cumsum(increments)
+    return total - np.minimum(np.minimum.accumulate(total), 0.0)
+
+
+def cusum_naive(score: FloatArray, reference: float, gain: float = 1.0) -> FloatArray:
+    """Reference path of :func:`cusum`: the recursion frame by frame."""
+    out = np.zeros(score.size)
+    level = 0.0
+    for index, value in enumerate(np.nan_to_num(score, nan=0.0)):
+        level = max(0.0, level + gain * (value / max(reference, 1e-12) - 1.0))
+        out[index] = level
+    return out
+
+
+def kth_largest(score: FloatArray, k: int, n: int) -> FloatArray:
+    """``(F,)`` the k-th largest score of the last ``n`` frames (fewer at the start, where
+    the missing frames count as zero): at least ``k`` of them exceed ``x`` exactly when this
+    does."""
+    values = np.concatenate([np.zeros(n - 1), np.nan_to_num(score, nan=0.0)])
+    windows = np.lib.stride_tricks.sliding_window_view(values, n)  # (F, n)
+    return np.partition(windows, n - k, axis=1)[:, n - k]
+
+
+def k_of_n(anomalous: BoolArray, k: int, n: int) -> BoolArray:
+    """``(F,)`` True where at least ``k`` of the last ``n`` frames (this one included) are
+    anomalous."""
+    counts = np.convolve(anomalous.astype(np.int64), np.ones(n, dtype=np.int64))[: anomalous.size]
+    return counts >= k
+
+
+@dataclass(frozen=True)
+class TriggerRule:
+    """A calibrated rule over one channel's score.
+
+    ``reference``: the CUSUM's reference level, or the k-of-n frame threshold; a frame over
+    it is an anomalous frame. ``level``: the CUSUM's alarm level ``h`` (unused by k-of-n).
+    ``interval_ns``: the frame interval it was calibrated at; ``gain``: see the module."""
+
+    rule: str
+    reference: float
+    level: float = 0.0
+    k: int = 1
+    n: int = 1
+    interval_ns: int | None = None
+    gain: float = 1.0
+
+    def anomalous(self, score: FloatArray) -> BoolArray:
+        return np.nan_to_num(score, nan=0.0) > self.reference
+
+    def statistic(self, score: FloatArray) -> FloatArray:
+        """``(F,)`` the evidence the rule compares with its level: CUSUM's ``S``, or the
+        k-th largest score of the window."""
+        if self.rule == "cusum":
+            return cusum(score, self.reference, self.gain)
+        return kth_largest(score, self.k, self.n)
+
+    def fires(self, score: FloatArray) -> BoolArray:
+        """``(F,)`` True while the alarm is raised."""
+        if self.rule == "cusum":
+            return cusum(score, self.reference, self.gain) >= self.level
+        return k_of_n(self.anomalous(score), self.k, self.n)
+
+    def onset(self, score: FloatArray, alarm: int) -> int:
+        """The first frame of the evidence behind the alarm raised at frame ``alarm``: the
+        start of the CUSUM's excursion, or the window's first anomalous frame."""
+        if self.rule == "cusum":
+            statistic = cusum(score[: alarm + 1], self.reference, self.gain)
+            resting = np.flatnonzero(statistic[:alarm] <= 0)
+            return int(resting[-1]) + 1 if resting.size else 0
+        first = max(0, alarm - self.n + 1)
+        return first + int(np.argmax(self.anomalous(score[first : alarm + 1])))
+
+    def at_interval(self, analysed_ns: int | None) -> TriggerRule:
+        """The same rule for frames ``analysed_ns`` apart: the same span of time."""
+        calibrated = self.interval_ns
+        if not calibrated or not analysed_ns or calibrated == analysed_ns:
+            return self
+        if self.rule == "cusum":
+            return replace(self, gain=analysed_ns / calibrated)
+        ratio = calibrated / analysed_ns
+        n = max(1, math.floor(self.n * ratio + 0.5))
+        return replace(self, k=min(n, max(1, math.ceil(self.k * n / self.n))), n=n)
+
+    def describe(self) -> str:
+        if self.rule == "cusum":
+            return f"CUSUM over {self.reference:.4g}, alarm at {self.level:.3g}"
+        return f"{self.k} of {self.n} frames over {self.reference:.4g}"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "rule": self.rule,
+            "reference": self.reference,
+            "level": self.level,
+            "k": self.k,
+            "n": self.n,
+            "interval_ns": self.interval_ns,
+        }
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TriggerRule:
+        rule = str(values["rule"])
+        if rule not in RULES:
+            raise ValueError(f"unknown trigger rule {rule!r}")
+        interval = values.get("interval_ns")
+        return cls(
+            rule=rule,
+            reference=float(values["reference"]),
+            level=float(values.get("level", 0.0)),
+            k=int(values.get("k", 1)),
+            n=int(values.get("n", 1)),
+            interval_ns=None if interval is None else int(interval),
+        )
+
+
+def alarms(fired: BoolArray) -> int:
+    """How many separate alarms: rising edges of the trigger."""
+    return int(np.count_nonzero(np.diff(np.concatenate([[0], fired.astype(np.int8)])) == 1))
