@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from .errors import UsageError
+from .evaluation.run import read_truth
+from .evaluation.table import GRACE_S
 from .pipeline import run_analysis
 from .shipped import CFAM, SFAM
 from .simulate import SimConfig, simulate
@@ -50,7 +52,7 @@ def run_demo(
         raise UsageError(f"{out} exists and is not a folder")
     drives = out / "drives"
     drives.mkdir(parents=True, exist_ok=True)
-    logs = []
+    logs, truths = [], []
     for name, scenario, seconds, seed in DRIVES:
         path = drives / name
         if not path.exists():
@@ -61,6 +63,7 @@ def run_demo(
             )
             echo(f"simulated {path} ({scenario}{': ' + faults if faults else ''})")
         logs.append(path)
+        truths.append(read_truth(path))
     if train or not (CFAM.is_file() and SFAM.is_file()):
         cfam, sfam = _train_on_the_spot(out / "models", echo)
     else:
@@ -75,5 +78,45 @@ def run_demo(
         f" --cfam {cfam} --sfam {sfam}",
         echo=echo,
     )
+    for summary, truth in zip(summaries, truths, strict=True):
+        for line in caught_or_missed(summary, truth):
+            echo(line)
     echo(f"open {out / 'report' / 'index.html'} in a browser")
     return summaries
+
+
+def caught_or_missed(summary: dict[str, Any], truth: dict[str, Any]) -> list[str]:
+    """Per simulated fault, whether an incident of the channel meant to catch it overlaps its
+    window (or the half second after it); per incident on no fault, a false alarm."""
+    lines, explained = [], set()
+    name = summary["input"]["name"]
+    for fault in truth["fault_intervals"]:
+        wanted = set(fault["monitors"])
+        hits = [
+            i
+            for i in summary["incidents"]
+            if i["start_s"] <= fault["end_s"] + GRACE_S
+            and i["end_s"] >= fault["start_s"]
+            and wanted & set(i["monitors"])
+        ]
+        explained |= {i["id"] for i in hits}
+        where = f"{fault['kind']} at {fault['start_s']:.1f}-{fault['end_s']:.1f} s"
+        channels = "/".join(sorted(wanted)).upper()
+        if hits:
+            first = min(i["start_s"] for i in hits)
+            lines.append(f"{name}: caught {where} ({channels}, from {first:.2f} s)")
+        else:
+            lines.append(
+                f"{name}: MISSED {where}: no {channels} alarm in its window; see Known limits "
+                "in the README"
+            )
+    for incident in summary["incidents"]:
+        if incident["id"] not in explained and not any(
+            incident["start_s"] <= f["end_s"] + GRACE_S + 2.0 and incident["end_s"] >= f["start_s"]
+            for f in truth["fault_intervals"]
+        ):
+            lines.append(
+                f"{name}: false alarm #{incident['id']} at {incident['start_s']:.2f} s "
+                f"({'+'.join(incident['monitors']).upper()})"
+            )
+    return lines
