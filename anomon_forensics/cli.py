@@ -155,7 +155,10 @@ def simulate_command(
     log_format: Annotated[
         str, typer.Option("--format", help="mcap (ROS 2 CDR), ros1 (.bag) or ros2 (bag folder).")
     ] = "mcap",
-    rate: Annotated[float, typer.Option("--rate", help="Camera frames per second.")] = 20.0,
+    rate: Annotated[
+        float | None,
+        typer.Option("--rate", help="Camera frames per second (default: the vehicle's, 20)."),
+    ] = None,
     steering_rate: Annotated[
         float, typer.Option("--steering-rate", help="Steering messages per second.")
     ] = 50.0,
@@ -165,7 +168,17 @@ def simulate_command(
     environment: Annotated[
         str, typer.Option("--environment", help="road (a car) or corridor (an indoor robot).")
     ] = "road",
-    size: Annotated[str, typer.Option("--size", help="Image size WIDTHxHEIGHT.")] = "320x240",
+    size: Annotated[
+        str | None,
+        typer.Option("--size", help="Image size WIDTHxHEIGHT (default: the vehicle's, 320x240)."),
+    ] = None,
+    vehicle: Annotated[
+        str,
+        typer.Option(
+            "--vehicle",
+            help="Vehicle and camera variant: sedan (default), van, compact or shuttle.",
+        ),
+    ] = "sedan",
     fault_seconds: Annotated[
         float, typer.Option("--fault-seconds", help="How long the fault lasts.")
     ] = 2.0,
@@ -183,10 +196,13 @@ def simulate_command(
     from .simulate import SimConfig, simulate
 
     with _user_errors():
-        try:
-            width, height = (int(v) for v in size.lower().split("x"))
-        except ValueError:
-            raise UsageError(f"--size must look like 320x240, not {size!r}") from None
+        width: int | None = None
+        height: int | None = None
+        if size is not None:
+            try:
+                width, height = (int(v) for v in size.lower().split("x"))
+            except ValueError:
+                raise UsageError(f"--size must look like 320x240, not {size!r}") from None
         config = SimConfig(
             scenario=scenario,
             seconds=seconds,
@@ -199,6 +215,7 @@ def simulate_command(
             fault_duration_s=fault_seconds,
             raw=raw,
             dither=dither,
+            vehicle=vehicle,
         )
         truth = simulate(out, config, log_format)
     frames = len(truth["frames"]["stamp_ns"])
@@ -311,8 +328,12 @@ def train_sfam_command(
     batch_size: Annotated[int, typer.Option("--batch-size")] = 16,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
     stride: Annotated[
-        int, typer.Option("--stride", help="Train at every stride-th frame of the logs.")
-    ] = 4,
+        int,
+        typer.Option(
+            "--stride",
+            help="Train at every stride-th frame of the logs (0: a step of about 0.2 s).",
+        ),
+    ] = 0,
     copy_penalty: Annotated[
         float,
         typer.Option("--copy-penalty", help="Weight of the SSIM(pred, x_t) term (paper: 0.5)."),

@@ -103,8 +103,11 @@ def caught_or_missed(summary: dict[str, Any], truth: dict[str, Any]) -> list[str
         where = f"{fault['kind']} at {fault['start_s']:.1f}-{fault['end_s']:.1f} s"
         channels = "/".join(sorted(wanted)).upper()
         if hits:
-            first = min(i["start_s"] for i in hits)
-            lines.append(f"{name}: caught {where} ({channels}, from {first:.2f} s)")
+            first = min(hits, key=lambda i: i["start_s"])
+            lines.append(
+                f"{name}: caught {where} ({channels}, incident #{first['id']} from "
+                f"{first['start_s']:.2f} s)"
+            )
         else:
             lines.append(
                 f"{name}: MISSED {where}: no {channels} alarm in its window; see Known limits "

@@ -33,7 +33,11 @@ def test_demo_writes_reports_with_the_shipped_monitors(
     assert "index.html" in result.stdout
     # Each simulated fault is said to be caught or missed, by the channel meant to catch it.
     for kind, channel in (("late-right", "CFAM"), ("actuator-stuck", "SFAM")):
-        lines = [line for line in result.stdout.splitlines() if f" {kind} at " in line]
+        lines = [
+            line
+            for line in result.stdout.splitlines()
+            if line.startswith("incident.mcap: ") and f" {kind} at " in line
+        ]
         assert len(lines) == 1, result.stdout
         assert lines[0].startswith("incident.mcap: caught ") or " MISSED " in lines[0]
         assert f"({channel}" in lines[0] or f"no {channel} alarm" in lines[0]
@@ -50,7 +54,7 @@ def test_caught_or_missed_matches_incidents_to_faults() -> None:
     stray = {"id": 2, "start_s": 50.0, "end_s": 51.0, "monitors": ["sensor"]}
     summary = {"input": {"name": "d.mcap"}, "incidents": [incident, stray]}
     assert demo.caught_or_missed(summary, truth) == [
-        "d.mcap: caught late-right at 10.0-12.0 s (CFAM, from 10.40 s)",
+        "d.mcap: caught late-right at 10.0-12.0 s (CFAM, incident #1 from 10.40 s)",
         "d.mcap: MISSED actuator-stuck at 30.0-32.0 s: no SFAM alarm in its window; see Known "
         "limits in the README",
         "d.mcap: false alarm #2 at 50.00 s (SENSOR)",

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from anomon_forensics import open_drive
 from anomon_forensics.cli import app
 from anomon_forensics.simulate import SCENARIOS, SimConfig, simulate
+from anomon_forensics.simulate.variants import VARIANTS
 
 SMALL = {"seconds": 24.0, "width": 80, "height": 60}
 
@@ -184,6 +185,7 @@ def test_simulate_command_writes_log_and_truth(tmp_path: Path) -> None:
         ("--size", "big", "--size"),
         ("--environment", "moon", "--environment"),
         ("--dither", "2", "--dither"),
+        ("--vehicle", "bus", "--vehicle must be one of sedan, van, compact, shuttle"),
     ],
 )
 def test_simulate_bad_options(tmp_path: Path, option: str, value: str, needle: str) -> None:
@@ -257,3 +259,37 @@ def test_no_dither_is_the_controller_itself() -> None:
     assert {s.mode for s in some.segments} == {"free", "offset", "set"}
     assert max(abs(c) for c in commands) <= 0.25  # 0.05 offset by at most 0.2, or set to 0.2
     assert 0.2 < np.mean([c == 0.05 for c in commands]) < 0.8  # left alone some of the time
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_vehicle_variants_record_their_camera_rate_and_steering_units(
+    tmp_path: Path, name: str
+) -> None:
+    chosen = VARIANTS[name]
+    path = tmp_path / f"{name}.mcap"
+    truth = simulate(path, SimConfig(seconds=6, seed=21, vehicle=name))
+    with open_drive(path) as drive:
+        plan = drive.plan
+        (batch,) = list(drive.batches(size=(64, 48), batch_size=500, only=[0]))
+    assert truth["vehicle_variant"] == chosen.as_dict()
+    assert len(plan) == int(6 * chosen.camera_hz)
+    assert plan.quality.median_frame_interval_ns == pytest.approx(1e9 / chosen.camera_hz, rel=0.02)
+    recorded = np.asarray(truth["frames"]["recorded"])
+    # The log holds the normalised command in the variant's units.
+    steering = plan.steering[np.isfinite(plan.steering)]
+    assert np.abs(steering).max() == pytest.approx(
+        np.abs(recorded).max() * chosen.steering_scale, rel=0.2
+    )
+    assert batch.images.shape == (1, 48, 64, 3)
+    assert truth["config"]["width"] == chosen.width
+    assert truth["config"]["height"] == chosen.height
+
+
+def test_a_variant_drives_another_vehicle_on_the_same_road(tmp_path: Path) -> None:
+    sedan = simulate(tmp_path / "b.mcap", SimConfig(seed=5, seconds=4))
+    van = simulate(tmp_path / "c.mcap", SimConfig(seed=5, seconds=4, vehicle="van"))
+    images_sedan, _ = decoded(tmp_path / "b.mcap")
+    images_van, _ = decoded(tmp_path / "c.mcap")
+    assert images_van.shape[0] > images_sedan.shape[0]  # 30 Hz against 20 Hz
+    assert van["vehicle"]["wheelbase_m"] == VARIANTS["van"].vehicle["wheelbase_m"]
+    assert sedan["vehicle"]["wheelbase_m"] != van["vehicle"]["wheelbase_m"]

@@ -7,7 +7,7 @@ import json
 import math
 import os
 import shutil
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,7 @@ from .dither import Dither
 from .render import CameraConfig, Renderer, random_look
 from .road import Road, RoadConfig, generate_road
 from .scenarios import SCENARIOS, Faults, FaultSet, parse_scenario, place_fault
+from .variants import Variant, variant
 from .vehicle import PurePursuit, VehicleConfig, VehicleState, step
 
 #: Log times start here (2023-11-14T22:13:20Z), so stamps look like a real recording's.
@@ -69,10 +70,13 @@ class SimConfig:
     seconds: float = 60.0
     seed: int = 0
     environment: str = "road"
-    camera_hz: float = 20.0
+    #: Camera rate and image size; None: the vehicle variant's (20 Hz, 320x240 for sedan).
+    camera_hz: float | None = None
     steering_hz: float = 50.0
-    width: int = 320
-    height: int = 240
+    width: int | None = None
+    height: int | None = None
+    #: The vehicle and camera variant (``variants.py``).
+    vehicle: str = "sedan"
     fault_duration_s: float = 2.0
     raw: bool = False
     jpeg_quality: int = 90
@@ -91,16 +95,30 @@ class SimConfig:
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
 
+    def resolved(self) -> SimConfig:
+        """This configuration with the vehicle variant's camera rate and size filled in."""
+        try:
+            chosen = variant(self.vehicle)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+        return replace(
+            self,
+            camera_hz=chosen.camera_hz if self.camera_hz is None else self.camera_hz,
+            width=chosen.width if self.width is None else self.width,
+            height=chosen.height if self.height is None else self.height,
+        )
+
     def check(self) -> None:
         try:
             parse_scenario(self.scenario)
+            variant(self.vehicle)
         except ValueError as err:
             raise UsageError(str(err)) from None
         if not 2.0 <= self.seconds <= 36_000:
             raise UsageError("--seconds must be between 2 and 36000")
-        if self.camera_hz <= 0 or self.steering_hz <= 0:
+        if (self.camera_hz is not None and self.camera_hz <= 0) or self.steering_hz <= 0:
             raise UsageError("rates must be positive")
-        if self.width < 16 or self.height < 16:
+        if (self.width or 16) < 16 or (self.height or 16) < 16:
             raise UsageError("the image must be at least 16x16")
         if not 0.0 <= self.dither <= 1.0:
             raise UsageError("--dither must be between 0 and 1")
@@ -129,6 +147,16 @@ def _apply_sensor_fault(
         noisy = image.astype(np.int16) + rng.normal(0, 55, image.shape).astype(np.int16)
         return np.clip(noisy, 0, 255).astype(np.uint8)
     return image
+
+
+def _with_variant(env: Environment, chosen: Variant) -> Environment:
+    """The road environment as the variant's vehicle and camera see it (the corridor robot
+    keeps its own)."""
+    if chosen.name == "sedan" or env.road != RoadConfig():
+        return env
+    return replace(
+        env, vehicle=chosen.vehicle_config(env.vehicle), camera_height_m=chosen.mount_height_m
+    )
 
 
 def output_paths(out: Path, fmt: str) -> tuple[Path, Path]:
@@ -182,6 +210,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
     The log is written under a temporary name and renamed into place when complete.
     """
     config.check()
+    config = config.resolved()
     if fmt not in LOG_FORMATS:
         raise UsageError(f"--format must be one of {', '.join(LOG_FORMATS)}, not {fmt!r}")
     out, truth_path = output_paths(out, fmt)
@@ -189,19 +218,26 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         raise UsageError(f"{out} already exists; remove it or choose another path")
     if not out.parent.is_dir():
         raise UsageError(f"{out.parent} is not a folder")
-    env = environment_preset(config.environment)
+    chosen = variant(config.vehicle)
+    env = _with_variant(environment_preset(config.environment), chosen)
     speed = env.vehicle.speed_m_s
     road, faults = _road_with_faults(config, env)
     rng = np.random.default_rng(config.seed)
     look = random_look(rng, config.environment)
+    if chosen.name != "sedan":  # its own generator: the default vehicle's drives stay the same
+        look = chosen.restyle(look, np.random.default_rng([config.seed, 1]))
+    assert config.width is not None
+    assert config.height is not None
     camera = CameraConfig(
         width=config.width,
         height=config.height,
+        hfov_deg=chosen.hfov_deg,
         mount_height_m=env.camera_height_m,
+        pitch_deg=chosen.pitch_deg,
         max_range_m=env.max_range_m,
     )
     renderer = Renderer(road, camera, look, config.seed, config.environment)
-    controller = PurePursuit()
+    controller = chosen.controller()
     x0, y0, h0 = (float(v) for v in road.at(0.0))
     lane = env.vehicle.lane_offset_m
     state = VehicleState(
@@ -233,6 +269,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
                 writer,
                 truth,
                 camera_topic,
+                chosen.steering_scale,
             )
         tmp.rename(out)
     finally:
@@ -264,6 +301,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         "camera_topic": camera_topic,
         "steering_topic": STEERING_TOPIC,
         "steering_field": "drive.steering_angle",
+        "vehicle_variant": chosen.as_dict(),
         "monitors": monitors,
         "fault_intervals": intervals,
         "config": asdict(config),
@@ -288,11 +326,14 @@ def _run(
     writer: LogWriter,
     truth: FrameTruth,
     camera_topic: str,
+    steering_scale: float = 1.0,
 ) -> None:
-    """The event loop: physics between camera and controller ticks, in time order."""
+    """The event loop: physics between camera and controller ticks, in time order. The
+    recorded steering is the normalised command times ``steering_scale``."""
     vehicle = env.vehicle
     physics_dt = 0.005
     events: list[tuple[float, int, str]] = []
+    assert config.camera_hz is not None
     n_camera = int(config.seconds * config.camera_hz)
     n_steering = int(config.seconds * config.steering_hz)
     camera_phase = 0.0113  # the two clocks are not in phase
@@ -346,7 +387,7 @@ def _run(
             executed = faults.actuator(t, published)
             message = {
                 "header": {"stamp": stamp(stamp_ns), "frame_id": "base_link"},
-                "drive": {"steering_angle": published, "speed": state.speed},
+                "drive": {"steering_angle": published * steering_scale, "speed": state.speed},
             }
             writer.write(STEERING_TOPIC, stamp_ns + 400_000, message)
             continue

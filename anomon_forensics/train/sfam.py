@@ -18,7 +18,7 @@ the controller commanded, a faulty actuator's commands included.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,9 @@ from .data import FrameSet, load_frames
 from .progress import TrainingProgress
 
 HISTORY = 4
+#: The time one SFAM step spans when the stride is left to the trainer (``stride=0``): the
+#: shipped 20 Hz recipe's 4 frames.
+STEP_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -309,12 +312,14 @@ def train_sfam(
     """Both stages on nominal drives, calibration on their held-back part, the model file."""
     if options.epochs < 1 or options.adversarial_epochs < 0:
         raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
-    if options.stride < 1:
-        raise UsageError("--stride must be at least 1")
+    if options.stride < 0:
+        raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
     config = SfamConfig.preset(options.preset)
     frames = load_frames(
         paths, (config.width, config.height), options.held_back_fraction, **drive_options
     )
+    if options.stride == 0:  # one step of about STEP_S, whatever the camera's rate
+        options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
     trainer = SfamTrainer(frames, options)
     resume, expected = resume_path(out), fingerprint(frames, options)
     state = load_resume(out, expected, trainer.device)

@@ -1,0 +1,244 @@
+"""Detection on vehicles the tool was not tuned on: train, calibrate and evaluate per variant.
+
+    python bench/generalisation.py [--variants compact shuttle van sedan] [--nominal-minutes 16]
+
+For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
+``bench/_data/generalisation/<variant>/``, with the command line at its defaults throughout:
+
+1. simulates 10 minutes of nominal training driving (five 120 s drives; SFAM trains on three
+   of them and two dithered ones, as the README recommends), 8 minutes of calibration
+   driving (four drives), the unseen nominal drives (``--nominal-minutes``, 120 s each) and
+   ``--fault-seeds`` 40 s drives of every fault scenario; seeds never shared between them;
+2. ``train cfam``, ``train sfam``, ``train regressor`` and ``train motion`` with no options,
+   timing the two monitors' training;
+3. ``calibrate`` on the calibration drives (never tuned on the unseen ones);
+4. ``evaluate`` on the unseen drives, then per variant: event recall and median latency of
+   every channel on its own fault class, frame AUROC and hits at 1 % FPR against its
+   baseline, false alarms per hour of all channels together (measured, and as ``calibrate``
+   predicted them).
+
+Writes the table to ``bench/results.md`` (its "Generalisation" section) and every figure to
+``bench/results/generalisation.json``, after each variant so a partial run keeps its results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.simulate.scenarios import SCENARIOS
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "bench" / "_data" / "generalisation"
+RESULTS = ROOT / "bench" / "results.md"
+FIGURES = ROOT / "bench" / "results" / "generalisation.json"
+CLI = str(Path(sys.executable).with_name("anomon-forensics"))
+#: The channel meant to catch each fault class, and its baseline.
+OWN = {"controller": ("cfam", "regressor"), "system": ("sfam", "motion"), "sensor": ("sensor", "")}
+CHANNELS = ("cfam", "sfam", "sensor")
+
+
+def run(*args: str) -> str:
+    result = subprocess.run([CLI, *args], cwd=ROOT, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise SystemExit(f"anomon-forensics {' '.join(args[:2])} failed:\n{result.stderr}")
+    return result.stdout
+
+
+def drives(folder: Path, vehicle: str, nominal_minutes: float, fault_seeds: int) -> dict[str, Any]:
+    """Simulate (once) every drive of one variant; return them by role."""
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def make(name: str, scenario: str, seed: int, seconds: float, dither: float = 0.0) -> Path:
+        path = folder / f"{name}.mcap"
+        if not path.exists():
+            config = SimConfig(
+                scenario=scenario, seed=seed, seconds=seconds, vehicle=vehicle, dither=dither
+            )
+            simulate(path, config)
+        return path
+
+    train = [make(f"train{s}", "nominal", s, 120.0) for s in range(1000, 1005)]
+    dithered = [make(f"dither{s}", "nominal", s, 120.0, 0.15) for s in range(1100, 1102)]
+    calibration = [make(f"calibrate{s}", "nominal", s, 120.0) for s in range(2000, 2004)]
+    count = max(1, round(nominal_minutes / 2))
+    unseen = [make(f"nominal{s}", "nominal", s, 120.0) for s in range(3000, 3000 + count)]
+    faults = [
+        make(f"{scenario}{s}", scenario, s, 40.0)
+        for scenario in SCENARIOS
+        if scenario != "nominal"
+        for s in range(4000, 4000 + fault_seeds)
+    ]
+    return {
+        "cfam": train,
+        "sfam": train[:3] + dithered,
+        "calibration": calibration,
+        "evaluation": unseen + faults,
+        "unseen_minutes": 2.0 * count,
+    }
+
+
+def predicted_per_hour(model: Path) -> float:
+    """The sum of a model's channels' expected false alarms per hour (default rule)."""
+    record = torch.load(model, weights_only=True)
+    detection = record["detection"]
+    rule = detection["rule"]
+    return sum(
+        float(detection[channel][rule]["false_alarms"]["per_hour"])
+        for channel in ("deviation", "sensor")
+        if channel in detection
+    )
+
+
+def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
+    folder = DATA / vehicle
+    sets = drives(folder, vehicle, args.nominal_minutes, args.fault_seeds)
+    models = folder / "models"
+    models.mkdir(exist_ok=True)
+    # Trained models are kept, with their training times, so a rerun only evaluates again.
+    timing = models / "train_seconds.json"
+    seconds: dict[str, float] = json.loads(timing.read_text()) if timing.is_file() else {}
+    for kind, logs in (
+        ("cfam", sets["cfam"]),
+        ("sfam", sets["sfam"]),
+        ("regressor", sets["cfam"]),
+        ("motion", sets["sfam"]),
+    ):
+        if kind not in seconds or not (models / f"{kind}.pt").is_file():
+            started = time.perf_counter()
+            run("train", kind, *map(str, logs), "--out", str(models / f"{kind}.pt"))
+            seconds[kind] = time.perf_counter() - started
+            timing.write_text(json.dumps(seconds))
+    calibration = list(map(str, sets["calibration"]))
+    for kind in ("cfam", "sfam", "regressor", "motion"):
+        model = str(models / f"{kind}.pt")
+        run("calibrate", model, *calibration, "--out", model)
+    out = folder / "evaluation"
+    run(
+        "evaluate",
+        *map(str, sets["evaluation"]),
+        "--out",
+        str(out),
+        *("--cfam", str(models / "cfam.pt"), "--sfam", str(models / "sfam.pt")),
+        *("--regressor", str(models / "regressor.pt"), "--motion", str(models / "motion.pt")),
+    )
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    nominal = {row["monitor"]: row for row in evaluation["nominal"]}
+    hours = nominal["cfam"]["hours"]
+    alarms = sum(nominal[c]["false_alarms"] for c in CHANNELS if c in nominal)
+    classes: dict[str, Any] = {}
+    for fault_class, (channel, baseline) in OWN.items():
+        rows = [
+            r
+            for r in evaluation["detection"]
+            if r["fault_class"] == fault_class and r["monitor"] in (channel, baseline)
+        ]
+        own = [r for r in rows if r["monitor"] == channel]
+        rival = {r["scenario"]: r for r in rows if r["monitor"] == baseline}
+        classes[fault_class] = [
+            {
+                "scenario": r["scenario"],
+                "channel": channel,
+                "detected": r["detected"],
+                "windows": r["windows"],
+                "median_latency_s": r["median_latency_s"],
+                "frame_auroc": r["frame_auroc"],
+                "hits_at_1pct_fpr": r["hit_rate_at_1pct_fpr"],
+                "baseline_auroc": rival.get(r["scenario"], {}).get("frame_auroc"),
+                "baseline_hits": rival.get(r["scenario"], {}).get("hit_rate_at_1pct_fpr"),
+            }
+            for r in own
+        ]
+    return {
+        "vehicle": vehicle,
+        "train_seconds": seconds,
+        "unseen_nominal_hours": hours,
+        "false_alarms": alarms,
+        "false_alarms_per_hour": alarms / hours if hours else None,
+        "predicted_per_hour": sum(predicted_per_hour(models / f"{k}.pt") for k in ("cfam", "sfam")),
+        "per_channel_false_alarms": {
+            c: nominal[c]["false_alarms"] for c in CHANNELS if c in nominal
+        },
+        "classes": classes,
+    }
+
+
+def _n(value: Any, digits: int = 2) -> str:
+    return "-" if value is None or value != value else f"{value:.{digits}f}"
+
+
+def markdown(figures: list[dict[str, Any]], command: str) -> str:
+    lines = [
+        "## Generalisation",
+        "",
+        f"Reproduce with `{command}`. Every variant trained, calibrated and evaluated with the "
+        "command line at its defaults, on drives of that variant only; the unseen drives are "
+        "never used for tuning.",
+        "",
+        "| vehicle | train CFAM + SFAM (min) | unseen nominal (h) | false alarms (all channels) "
+        "| per hour | predicted per hour |",
+        "|---|---|---|---|---|---|",
+    ]
+    for f in figures:
+        train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
+        per_channel = ", ".join(f"{k} {v}" for k, v in f["per_channel_false_alarms"].items())
+        lines.append(
+            f"| {f['vehicle']} | {train:.1f} | {f['unseen_nominal_hours']:.2f} "
+            f"| {f['false_alarms']} ({per_channel}) | {_n(f['false_alarms_per_hour'], 1)} "
+            f"| {_n(f['predicted_per_hour'], 1)} |"
+        )
+    lines += [
+        "",
+        "| vehicle | fault | channel | detected | median latency (s) | frame AUROC "
+        "(baseline) | hits at 1 % FPR (baseline) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in figures:
+        for rows in f["classes"].values():
+            for r in rows:
+                lines.append(
+                    f"| {f['vehicle']} | {r['scenario']} | {r['channel']} "
+                    f"| {r['detected']}/{r['windows']} | {_n(r['median_latency_s'])} "
+                    f"| {_n(r['frame_auroc'], 3)} ({_n(r['baseline_auroc'], 3)}) "
+                    f"| {_n(r['hits_at_1pct_fpr'])} ({_n(r['baseline_hits'])}) |"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def write(figures: list[dict[str, Any]], command: str) -> None:
+    FIGURES.parent.mkdir(parents=True, exist_ok=True)
+    FIGURES.write_text(json.dumps(figures, indent=2) + "\n")
+    text = RESULTS.read_text() if RESULTS.is_file() else "# Results\n"
+    head = text.split("## Generalisation", 1)[0].rstrip() + "\n\n"
+    RESULTS.write_text(head + markdown(figures, command))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=["compact", "shuttle", "van", "sedan"])
+    parser.add_argument("--nominal-minutes", type=float, default=16.0)
+    parser.add_argument("--fault-seeds", type=int, default=2)
+    args = parser.parse_args()
+    command = "python bench/generalisation.py " + " ".join(sys.argv[1:])
+    figures = []
+    for vehicle in args.variants:
+        started = time.perf_counter()
+        figures.append(variant_figures(vehicle, args))
+        write(figures, command.strip())
+        print(
+            f"{vehicle}: done in {(time.perf_counter() - started) / 60:.0f} min; "
+            f"{json.dumps(figures[-1])}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
