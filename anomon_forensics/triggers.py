@@ -7,6 +7,9 @@ the reference adds nothing, one below it takes evidence away, one far above it a
 frames. ``g`` is the ratio of the analysed to the calibrated frame interval, so the evidence
 grows at the same rate per second at any frame rate.
 
+The statistic is held under :data:`CAP` times the alarm level, so that an alarm ends soon
+after its fault does (about ``h / g`` frames) however large the fault was.
+
 ``k-of-n`` (the paper's Fig. 4): alarm while at least ``k`` of the last ``n`` frames exceed the
 threshold ``r``.
 
@@ -25,23 +28,41 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 RULES = ("cusum", "k-of-n")
+#: The CUSUM statistic is held under this many alarm levels.
+CAP = 2.0
 
 
-def cusum(score: FloatArray, reference: float, gain: float = 1.0) -> FloatArray:
-    """``(F,)`` the one-sided CUSUM statistic of ``score (F,)``, by Lindley's recursion in
-    closed form: with ``C`` the running sum of the increments,
-    ``S_t = C_t - min(0, min C_{..t})``."""
+def cusum(
+    score: FloatArray, reference: float, gain: float = 1.0, cap: float = math.inf
+) -> FloatArray:
+    """``(F,)`` the one-sided CUSUM statistic of ``score (F,)``, held under ``cap``.
+
+    Without a cap, by Lindley's recursion in closed form: with ``C`` the running sum of the
+    increments, ``S_t = C_t - min(0, min C_{..t})``; where that reaches the cap, frame by frame
+    from there."""
     increments = gain * (np.nan_to_num(score, nan=0.0) / max(reference, 1e-12) - 1.0)
     total = np.cumsum(increments)
-    return total - np.minimum(np.minimum.accumulate(total), 0.0)
+    free = total - np.minimum(np.minimum.accumulate(total), 0.0)
+    over = np.flatnonzero(free > cap)
+    if over.size == 0:
+        return free
+    out = free.copy()
+    level = cap
+    out[over[0]] = cap
+    for index in range(over[0] + 1, out.size):
+        level = min(cap, max(0.0, level + increments[index]))
+        out[index] = level
+    return out
 
 
-def cusum_naive(score: FloatArray, reference: float, gain: float = 1.0) -> FloatArray:
+def cusum_naive(
+    score: FloatArray, reference: float, gain: float = 1.0, cap: float = math.inf
+) -> FloatArray:
     """Reference path of :func:`cusum`: the recursion frame by frame."""
     out = np.zeros(score.size)
     level = 0.0
     for index, value in enumerate(np.nan_to_num(score, nan=0.0)):
-        level = max(0.0, level + gain * (value / max(reference, 1e-12) - 1.0))
+        level = min(cap, max(0.0, level + gain * (value / max(reference, 1e-12) - 1.0)))
         out[index] = level
     return out
 
@@ -85,20 +106,20 @@ class TriggerRule:
         """``(F,)`` the evidence the rule compares with its level: CUSUM's ``S``, or the
         k-th largest score of the window."""
         if self.rule == "cusum":
-            return cusum(score, self.reference, self.gain)
+            return cusum(score, self.reference, self.gain, CAP * self.level)
         return kth_largest(score, self.k, self.n)
 
     def fires(self, score: FloatArray) -> BoolArray:
         """``(F,)`` True while the alarm is raised."""
         if self.rule == "cusum":
-            return cusum(score, self.reference, self.gain) >= self.level
+            return self.statistic(score) >= self.level
         return k_of_n(self.anomalous(score), self.k, self.n)
 
     def onset(self, score: FloatArray, alarm: int) -> int:
         """The first frame of the evidence behind the alarm raised at frame ``alarm``: the
         start of the CUSUM's excursion, or the window's first anomalous frame."""
         if self.rule == "cusum":
-            statistic = cusum(score[: alarm + 1], self.reference, self.gain)
+            statistic = self.statistic(score[: alarm + 1])
             resting = np.flatnonzero(statistic[:alarm] <= 0)
             return int(resting[-1]) + 1 if resting.size else 0
         first = max(0, alarm - self.n + 1)

@@ -34,6 +34,10 @@ def test_cusum_closed_form_equals_the_recursion() -> None:
     score[::37] = np.nan  # unscored frames add no evidence
     for gain in (1.0, 0.25):
         np.testing.assert_allclose(cusum(score, 1.3, gain), cusum_naive(score, 1.3, gain))
+        for cap in (2.0, 8.0):
+            capped = cusum(score, 1.3, gain, cap)
+            np.testing.assert_allclose(capped, cusum_naive(score, 1.3, gain, cap))
+            assert capped.max() <= cap
 
 
 def test_cusum_alarms_at_once_on_a_large_deviation_and_soon_on_a_small_one() -> None:
@@ -46,6 +50,16 @@ def test_cusum_alarms_at_once_on_a_large_deviation_and_soon_on_a_small_one() -> 
     fired = np.flatnonzero(rule.fires(score))
     assert fired[0] == 44
     assert rule.onset(score, 44) == 40
+
+
+def test_a_cusum_alarm_ends_soon_after_its_fault_however_large() -> None:
+    rule = TriggerRule("cusum", reference=0.1, level=5.0)
+    score = np.full(200, 0.05)
+    score[50:90] = 2.0  # 20 references: evidence far past the level
+    fired = np.flatnonzero(rule.fires(score))
+    assert fired[0] == 50
+    # Held at twice the level, the evidence falls back under it 10 frames after the fault.
+    assert fired[-1] == 89 + 10
 
 
 def test_kth_largest_agrees_with_counting_frames() -> None:

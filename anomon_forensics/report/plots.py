@@ -53,10 +53,12 @@ def timeline(
     steering: npt.NDArray[np.float64],
     monitors: Sequence[tuple[str, npt.NDArray[np.float64], float, npt.NDArray[np.bool_]]],
     incidents: Sequence[tuple[float, float]] = (),
+    cusum: Sequence[bool] = (),
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
-    threshold, trigger) per monitor."""
+    threshold, trigger) per monitor; ``cusum``: per monitor, whether its line is a CUSUM's
+    reference level (frames over it add evidence) rather than a k-of-n threshold."""
     rows = 1 + len(monitors)
     figure = Figure(figsize=(11, 1.9 + 1.8 * rows), layout="constrained")
     axes = figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -66,11 +68,17 @@ def timeline(
     for start, end in incidents:
         for axis in axes:
             axis.axvspan(start, end, color="orange", alpha=0.15, lw=0)
-    for axis, (name, deviation, threshold, fired) in zip(axes[1:], monitors, strict=True):
+    kinds = list(cusum) + [False] * (len(monitors) - len(cusum))
+    for axis, (name, deviation, threshold, fired), evidence in zip(
+        axes[1:], monitors, kinds, strict=True
+    ):
+        line, dots = (
+            ("CUSUM reference", "adds evidence") if evidence else ("threshold", "anomalous")
+        )
         axis.plot(t_s, deviation, color="tab:blue", lw=0.9, label="deviation")
-        axis.axhline(threshold, color="tab:red", ls="--", lw=1, label="threshold")
+        axis.axhline(threshold, color="tab:red", ls="--", lw=1, label=line)
         over = np.nan_to_num(deviation, nan=0.0) > threshold
-        axis.plot(t_s[over], deviation[over], ".", color="red", ms=3, label="anomalous")
+        axis.plot(t_s[over], deviation[over], ".", color="red", ms=3, label=dots)
         top = np.nanmax(deviation) if np.isfinite(deviation).any() else 1.0
         axis.fill_between(
             t_s,

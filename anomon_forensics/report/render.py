@@ -357,12 +357,19 @@ def write_report(
 
 
 def _timeline(analysis: Analysis, figures: Path) -> None:
+    channels = analysis.channels()
     rows = [
         (name.upper(), channel.deviation, channel.threshold, channel.trigger)
-        for name, channel in analysis.channels().items()
+        for name, channel in channels.items()
+    ]
+    cusum = [
+        all(p.rule.rule == "cusum" for p in channel.parts)
+        if isinstance(channel, SensorChannel)
+        else channel.rule.rule == "cusum"
+        for channel in channels.values()
     ]
     spans = [(i.start_s, i.end_s) for i in analysis.incidents]
-    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans)
+    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans, cusum)
     figure.savefig(figures / "timeline.png", dpi=100)
 
 
