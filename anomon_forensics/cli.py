@@ -239,7 +239,8 @@ FalseAlarmsPerHour = Annotated[
     float,
     typer.Option(
         "--false-alarms-per-hour",
-        help="Target false alarms per hour of nominal driving (all of the model's channels).",
+        help="Target false alarms per hour of nominal driving, for CFAM and SFAM together "
+        "(each monitor takes half).",
     ),
 ]
 WindowSize = Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")]

@@ -21,8 +21,11 @@ from .triggers import RULES, TriggerRule
 FloatArray = npt.NDArray[np.float64]
 DEFAULT_RULE = "cusum"
 CHANNELS = ("deviation", "sensor")
-#: Share of a monitor's false-alarm budget given to its deviation channel when it has a
-#: sensor channel too; the sensor channel gets the rest.
+#: ``per_hour`` is the budget of a whole analysis, CFAM and SFAM together: each monitor takes
+#: this share of it.
+MONITOR_SHARE = 0.5
+#: Share of a monitor's budget given to its deviation channel when it has a sensor channel
+#: too; the sensor channel gets the rest.
 DEVIATION_SHARE = 0.5
 
 
@@ -43,7 +46,9 @@ def calibrate_monitor(
     window: int = 10,
 ) -> dict[str, Any]:
     """The ``detection`` section of a model file, from nominal drives: ``deviations`` one
-    ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel)."""
+    ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel).
+    ``per_hour``: false alarms per hour of an analysis with both monitors, all channels."""
+    per_hour = per_hour * MONITOR_SHARE
     share = DEVIATION_SHARE if curves is not None else 1.0
     section: dict[str, Any] = {
         "target_false_alarms_per_hour": per_hour,

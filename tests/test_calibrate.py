@@ -108,8 +108,8 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
     assert f"wrote {out}: SFAM calibrated for 4 false alarm(s) per hour" in result.stdout
     estimate = expected["deviation"]["cusum"]["false_alarms"]
     assert f"expected false alarms per hour: {estimate['per_hour']:.2g}" in result.stdout
-    # Under half a minute of driving cannot support 2 per hour of each channel: said plainly.
-    assert "cannot support 2 false alarm(s) per hour" in result.stderr
+    # Under half a minute of driving cannot support 1 per hour of each channel: said plainly.
+    assert "cannot support 1 false alarm(s) per hour" in result.stderr
     # analyze picks the new calibration up: CUSUM by default.
     cusum = expected["deviation"]["cusum"]["trigger"]
     frames, summary = sfam_deviation(setup, setup["a"], out, tmp_path / "again")

@@ -198,6 +198,7 @@ def test_a_monitor_section_round_trips_through_the_model_record() -> None:
     targets = [
         section[c]["cusum"]["false_alarms"]["target_per_hour"] for c in ("deviation", "sensor")
     ]
-    assert sum(targets) == pytest.approx(1.0)  # the model's budget, shared by its channels
+    # Half the analysis's budget for this monitor, shared by its channels.
+    assert sum(targets) == pytest.approx(0.5)
     legacy = stored_rule({"threshold": 0.2, "window": {"k": 3, "n": 10}})
     assert legacy == TriggerRule("k-of-n", 0.2, 0.0, 3, 10, None)
