@@ -300,7 +300,7 @@ def expected_false_alarms(analysis: Analysis, rule_name: str | None = None) -> d
     out: dict[str, Any] = {}
     for name, result in analysis.monitors.items():
         estimate = stored_estimate(result.model, "deviation", rule_name)
-        out[name] = None if estimate is None else estimate
+        out[name] = estimate
         sensor = stored_estimate(result.model, "sensor", rule_name)
         if sensor is not None:
             out[f"{name}-sensor"] = sensor
