@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .alarm_rate import FalseAlarmEstimate, calibrate_channel
-from .sensor import SensorNorm, fit_norm
+from .sensor import SensorNorm, cross_fitted_scores, fit_norm
 from .triggers import RULES, TriggerRule
 
 FloatArray = npt.NDArray[np.float64]
@@ -62,7 +62,8 @@ def calibrate_monitor(
     }
     if curves is not None:
         norm = fit_norm(list(curves))
-        scores = [norm.score(c) for c in curves]
+        # The alarm level comes from each drive scored as if unseen.
+        scores = cross_fitted_scores(list(curves))
         section["sensor"] = {
             "norm": norm.as_dict(),
             **{

@@ -80,15 +80,38 @@ class SensorNorm:
         )
 
 
-def fit_norm(curves: list[npt.NDArray[np.floating]]) -> SensorNorm:
-    """The nominal statistics of the features of ``curves`` (one ``(F, N)`` array per drive)."""
-    features = np.concatenate([curve_features(c) for c in curves])
-    median = np.nanmedian(features, axis=0)
+def fit_norm(curves: list[npt.NDArray[np.floating]], lag: int = 1) -> SensorNorm:
+    """The nominal statistics of the features of ``curves`` (one ``(F, N)`` array per drive);
+    ``lag``: see :func:`curve_features`, as the analysis will score them.
+
+    The scale has two parts: how much a feature varies within a drive, and how much its
+    typical value moves from one drive to the next (lighting, road, camera): an unseen drive
+    is scored against drives other than itself."""
+    features = [curve_features(c, lag) for c in curves]
+    median = np.nanmedian(np.concatenate(features), axis=0)
     floor = np.maximum(np.abs(median) * RELATIVE_FLOOR, 1e-12)
-    logged = np.log(features + floor)
-    centre = np.nanmedian(logged, axis=0)
-    # A robust scale: the MAD, or where most frames share one value, the central 90 %'s width
-    # (both are the standard deviation of a normal distribution).
-    mad = np.nanmedian(np.abs(logged - centre), axis=0) * 1.4826
-    low, high = np.nanquantile(logged, [0.05, 0.95], axis=0)
-    return SensorNorm(floor, centre, np.maximum.reduce([mad, (high - low) / 3.29, MIN_SCALE]))
+    per_drive = [np.log(f + floor) for f in features if np.isfinite(f).any()]
+    centre = np.nanmedian(np.concatenate(per_drive), axis=0)
+    centres = np.array([np.nanmedian(d, axis=0) for d in per_drive])  # (D, 3)
+    # Within drives, about each drive's own centre, a robust scale: the MAD, or where most
+    # frames share one value, the central 90 %'s width (both are the standard deviation of a
+    # normal distribution).
+    residual = np.concatenate([d - c for d, c in zip(per_drive, centres, strict=True)])
+    mad = np.nanmedian(np.abs(residual), axis=0) * 1.4826
+    low, high = np.nanquantile(residual, [0.05, 0.95], axis=0)
+    within = np.maximum(mad, (high - low) / 3.29)
+    between = np.nanstd(centres, axis=0, ddof=1) if len(centres) > 1 else np.zeros(3)
+    scale = np.sqrt(within**2 + np.nan_to_num(between) ** 2)
+    return SensorNorm(floor, centre, np.maximum(scale, MIN_SCALE))
+
+
+def cross_fitted_scores(curves: list[npt.NDArray[np.floating]], lag: int = 1) -> list[FloatArray]:
+    """Each drive's ``(F,)`` sensor scores under the norm fitted on the other drives (its own
+    where there is one drive only): the scores an unseen drive gets, for calibrating the
+    alarm level; a norm fitted on a drive scores that drive better than any other."""
+    if len(curves) < 2:
+        return [fit_norm(list(curves), lag).score(c, lag) for c in curves]
+    return [
+        fit_norm([c for j, c in enumerate(curves) if j != i], lag).score(curve, lag)
+        for i, curve in enumerate(curves)
+    ]

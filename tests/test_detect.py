@@ -5,7 +5,7 @@ import pytest
 
 from anomon_forensics.alarm_rate import calibrate_channel, episode_peaks
 from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
-from anomon_forensics.sensor import SensorNorm, curve_features, fit_norm
+from anomon_forensics.sensor import SensorNorm, cross_fitted_scores, curve_features, fit_norm
 from anomon_forensics.tail import fit_gpd, fit_tail
 from anomon_forensics.triggers import (
     TriggerRule,
@@ -177,6 +177,36 @@ def test_sensor_score_flags_a_frozen_and_a_flat_curve() -> None:
     assert curve_features(test).shape == (200, 3)
     again = SensorNorm.from_dict(norm.as_dict())
     np.testing.assert_array_equal(again.score(test), score)
+
+
+def _bowls(rng: np.random.Generator, frames: int, level: float) -> np.ndarray:
+    """``(frames, 15)`` nominal-looking curves whose best fit sits at ``level``."""
+    grid = np.linspace(-1, 1, 15)
+    centres = rng.normal(0, 0.3, (frames, 1))
+    return level * np.exp(rng.normal(0, 0.05, (frames, 1))) + (grid[None, :] - centres) ** 2
+
+
+def test_the_sensor_scale_counts_how_far_drives_differ() -> None:
+    rng = np.random.default_rng(9)
+    alike = [_bowls(rng, 500, 0.1) for _ in range(4)]
+    apart = [_bowls(rng, 500, level) for level in (0.05, 0.1, 0.2, 0.4)]
+    within = fit_norm(alike).scale[0]
+    # The best fit's log moves by log 2 from drive to drive: its standard deviation is added.
+    between = np.std(np.log([0.05, 0.1, 0.2, 0.4]), ddof=1)
+    assert fit_norm(apart).scale[0] == pytest.approx(np.hypot(within, between), rel=0.15)
+
+
+def test_cross_fitted_scores_score_each_drive_by_the_others() -> None:
+    rng = np.random.default_rng(10)
+    drives = [_bowls(rng, 300, level) for level in (0.1, 0.1, 0.1, 0.3)]
+    scores = cross_fitted_scores(drives)
+    for i, curve in enumerate(drives):
+        others = fit_norm([c for j, c in enumerate(drives) if j != i])
+        np.testing.assert_array_equal(scores[i], others.score(curve))
+    # The odd drive looks worse to the others than to a norm that has seen it.
+    assert np.nanmedian(scores[3]) > np.nanmedian(fit_norm(drives).score(drives[3]))
+    single = cross_fitted_scores(drives[:1])
+    np.testing.assert_array_equal(single[0], fit_norm(drives[:1]).score(drives[0]))
 
 
 def test_a_monitor_section_round_trips_through_the_model_record() -> None:
