@@ -31,18 +31,20 @@ def corpus() -> Path:
     return CORPUS
 
 
-def assert_nested_close(actual: Any, expected: Any, rel: float = 1e-6) -> None:
-    """``actual == expected`` for nested dicts and lists, floats to ``rel``."""
+def assert_nested_close(
+    actual: Any, expected: Any, rel: float = 1e-6, abs_: float | None = None
+) -> None:
+    """``actual == expected`` for nested dicts and lists, floats to ``rel`` (or ``abs_``)."""
     if isinstance(expected, dict):
         assert isinstance(actual, dict)
         assert actual.keys() == expected.keys()
         for key in expected:
-            assert_nested_close(actual[key], expected[key], rel)
+            assert_nested_close(actual[key], expected[key], rel, abs_)
     elif isinstance(expected, (list, tuple)):
         assert len(actual) == len(expected)
         for a, e in zip(actual, expected, strict=True):
-            assert_nested_close(a, e, rel)
+            assert_nested_close(a, e, rel, abs_)
     elif isinstance(expected, float):
-        assert actual == pytest.approx(expected, rel=rel, nan_ok=True)
+        assert actual == pytest.approx(expected, rel=rel, abs=abs_, nan_ok=True)
     else:
         assert actual == expected
