@@ -5,7 +5,8 @@ The Python API, beside the ``anomon-forensics`` command:
 - :func:`open_log` opens an MCAP file, ROS 1 bag or ROS 2 bag folder and yields its raw
   messages in log-time order (:mod:`anomon_forensics.ingest`);
 - :func:`open_drive` picks the camera and steering topics, aligns them and yields batches
-  of decoded frames with the command in force at each (:mod:`anomon_forensics.drive`).
+  of decoded frames with the command in force at each, the streams chosen by a
+  :class:`DriveOptions` (:mod:`anomon_forensics.drive`).
 
 Heavy modules load on first use, so importing the package stays fast.
 """
@@ -22,6 +23,7 @@ _LAZY = {
     "scan_topics": "anomon_forensics.ingest",
     "open_drive": "anomon_forensics.drive",
     "Drive": "anomon_forensics.drive",
+    "DriveOptions": "anomon_forensics.drive",
     "FrameBatch": "anomon_forensics.drive",
     "FramePlan": "anomon_forensics.drive",
     "ForensicsError": "anomon_forensics.errors",

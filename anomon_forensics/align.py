@@ -1,7 +1,7 @@
 """Time alignment of camera frames and steering commands.
 
 Pure functions on integer-nanosecond timestamps (``np.int64`` arrays). Nothing here reads
-a log; :mod:`anomon_forensics.frames` feeds these functions from one.
+a log; :mod:`anomon_forensics.drive` feeds these functions from one.
 """
 
 from __future__ import annotations

@@ -16,20 +16,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .analysis import AnalyzeOptions, analyze_drive
-from .baselines.motion import MotionMonitor
-from .baselines.regressor import RegressorMonitor
-from .detect import calibrate_monitor, legacy_fields, resolution_floor, stored_estimate
+from .analysis import AnalyzeOptions
+from .detection.calibrate import calibrate_monitor, legacy_fields, resolution_floor, stored_estimate
+from .drive import DriveOptions
 from .errors import UsageError
 from .evaluation.run import read_truth, truth_path
+from .hashing import path_sha256
 from .models.checkpoint import load_model, save_model
-from .scoring.dssim import SfamMonitor
-from .scoring.energy import CfamMonitor
-from .train.data import path_sha256
+from .monitors import ANALYSED, REGISTRY, from_record
+from .pipeline import analyze_drive
 
 _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
-KINDS = ("cfam", "sfam", "regressor", "motion")
+KINDS = tuple(REGISTRY)
 Scored = tuple[npt.NDArray[np.float64], npt.NDArray[np.float32] | None, int]
 
 
@@ -39,16 +38,15 @@ def _check_nominal(log: Path) -> None:
         raise UsageError(f"{log}: its .truth.json lists faults; calibrate on nominal drives only")
 
 
-def _scorer(
-    kind: str, record: dict[str, Any], device: str, drive_options: dict[str, Any]
-) -> Callable[[Path], Scored]:
+def _scorer(record: dict[str, Any], device: str, drive: DriveOptions) -> Callable[[Path], Scored]:
     """A function from a log to its ``(F,)`` deviations, its ``(F, N)`` curves (None for the
     baselines) and their frame interval: the monitors as ``analyze`` scores them alone, the
     baselines as ``evaluate`` does."""
-    if kind in ("cfam", "sfam"):
-        cfam = CfamMonitor(record, device) if kind == "cfam" else None
-        sfam = SfamMonitor(record, device) if kind == "sfam" else None
-        options = AnalyzeOptions(**drive_options)
+    kind = str(record["kind"])
+    if kind in ANALYSED:
+        found = from_record(record, device)
+        cfam, sfam = (found, None) if kind == "cfam" else (None, found)
+        options = AnalyzeOptions(drive)
 
         def monitor(log: Path) -> Scored:
             analysis = analyze_drive(log, cfam, sfam, options)
@@ -56,10 +54,10 @@ def _scorer(
             return result.deviation, result.curves, analysis.frame_interval_ns
 
         return monitor
-    baseline: Any = RegressorMonitor(record) if kind == "regressor" else MotionMonitor(record)
+    baseline = from_record(record)
 
     def rival(log: Path) -> Scored:
-        return baseline.score_drive(log, **drive_options)[1], None, baseline.frame_interval_ns
+        return baseline.score_drive(log, drive)[1], None, baseline.frame_interval_ns
 
     return rival
 
@@ -72,7 +70,7 @@ def recalibrate(
     false_alarms_per_hour: float = 1.0,
     window: int = 10,
     device: str = "cpu",
-    drive_options: dict[str, Any] | None = None,
+    drive: DriveOptions | None = None,
     echo: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Score ``logs`` with ``model`` (one of :data:`KINDS`), calibrate its channels for
@@ -88,7 +86,7 @@ def recalibrate(
     for log in logs:
         _check_nominal(log)
     kind = str(record["kind"])
-    score = _scorer(kind, record, device, drive_options or {})
+    score = _scorer(record, device, drive or DriveOptions())
     deviations, curves, intervals, used = [], [], [], []
     for number, log in enumerate(logs, start=1):
         deviation, curve, interval_ns = score(log)
@@ -126,7 +124,7 @@ def recalibrate(
 
 def describe(record: dict[str, Any]) -> list[str]:
     """One line per channel: its trigger and what it expects on nominal driving."""
-    from .detect import stored_rule
+    from .detection.calibrate import stored_rule
 
     lines = []
     for channel in ("deviation", "sensor"):

@@ -12,11 +12,14 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from . import __version__
+
+if TYPE_CHECKING:
+    from .drive import DriveOptions
 
 app = typer.Typer(
     name="anomon-forensics",
@@ -119,10 +122,7 @@ def inspect_command(
         aligned = (
             alignment_summary(
                 log,
-                camera_topic=camera_topic,
-                steering_topic=steering_topic,
-                steering_field=steering_field,
-                time_source=time_source,
+                _drive_options(camera_topic, steering_topic, steering_field, time_source),
             )
             if align
             else None
@@ -297,10 +297,7 @@ def train_cfam_command(
                 logs,
                 out,
                 options,
-                camera_topic=camera_topic,
-                steering_topic=steering_topic,
-                steering_field=steering_field,
-                time_source=time_source,
+                _drive_options(camera_topic, steering_topic, steering_field, time_source),
             )
         except ValueError as err:  # option values the model code refuses
             from .errors import UsageError
@@ -392,10 +389,7 @@ def train_sfam_command(
                 logs,
                 out,
                 options,
-                camera_topic=camera_topic,
-                steering_topic=steering_topic,
-                steering_field=steering_field,
-                time_source=time_source,
+                _drive_options(camera_topic, steering_topic, steering_field, time_source),
             )
         except ValueError as err:
             raise UsageError(str(err)) from None
@@ -414,13 +408,11 @@ def _drive_options(
     steering_topic: str | None,
     steering_field: str | None,
     time_source: str,
-) -> dict[str, str | None]:
-    return {
-        "camera_topic": camera_topic,
-        "steering_topic": steering_topic,
-        "steering_field": steering_field,
-        "time_source": time_source,
-    }
+) -> DriveOptions:
+    """The drive options of every command that reads logs, built once and passed whole."""
+    from .drive import DriveOptions
+
+    return DriveOptions(camera_topic, steering_topic, steering_field, time_source)
 
 
 @train_app.command("regressor")
@@ -447,7 +439,7 @@ def train_regressor_command(
             logs,
             out,
             options,
-            **_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
     history = payload["provenance"]["history"]
     typer.echo(
@@ -482,7 +474,7 @@ def train_motion_command(
             logs,
             out,
             options,
-            **_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
     typer.echo(
         f"wrote {out}: image-motion baseline u = {payload['slope']:.4f} * shift + "
@@ -518,7 +510,7 @@ def calibrate_command(
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             device=device,
-            drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             echo=lambda line: typer.echo(line, err=True),
         )
     minutes = record["calibration"]["minutes"]
@@ -533,7 +525,7 @@ def _echo_detection(record: dict[str, object]) -> None:
     """Each channel's trigger and false-alarm estimate, and plainly where the data cannot
     support the target."""
     from .calibration import describe
-    from .detect import stored_estimate
+    from .detection.calibrate import stored_estimate
 
     for line in describe(record):  # type: ignore[arg-type]
         typer.echo(f"  {line}")
@@ -614,7 +606,7 @@ def analyze_command(
             sfam_threshold=sfam_threshold,
             sensor_threshold=sensor_threshold,
             trigger=trigger,
-            drive_options=_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: typer.echo(line, err=as_json),
         )
@@ -649,30 +641,22 @@ def evaluate_command(
     """Measure detection against the simulator's truth: frame AUROC, event recall, latency
     and false alarms per hour, per monitor and scenario, next to the baselines."""
     from .analysis import AnalyzeOptions
-    from .baselines.motion import MotionMonitor
-    from .baselines.regressor import RegressorMonitor
-    from .errors import UsageError
     from .evaluation import evaluate_drives, write_evaluation
     from .evaluation.run import Baseline
-    from .scoring.dssim import SfamMonitor
-    from .scoring.energy import CfamMonitor
+    from .monitors import load_monitor, require_a_monitor
 
     with _user_errors():
         _check_device(device)
-        if cfam_model is None and sfam_model is None:
-            raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
-        cfam = CfamMonitor.load(cfam_model, device) if cfam_model else None
-        sfam = SfamMonitor.load(sfam_model, device) if sfam_model else None
-        baselines: list[Baseline] = []
-        if regressor_model is not None:
-            baselines.append(RegressorMonitor.load(regressor_model))
-        if motion_model is not None:
-            baselines.append(MotionMonitor.load(motion_model))
+        require_a_monitor(cfam_model, sfam_model)
+        cfam = load_monitor(cfam_model, "cfam", device) if cfam_model else None
+        sfam = load_monitor(sfam_model, "sfam", device) if sfam_model else None
+        baselines: list[Baseline] = [
+            load_monitor(path, kind)
+            for kind, path in (("regressor", regressor_model), ("motion", motion_model))
+            if path is not None
+        ]
         options = AnalyzeOptions(
-            camera_topic=camera_topic,
-            steering_topic=steering_topic,
-            steering_field=steering_field,
-            time_source=time_source,
+            _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
         evaluation = evaluate_drives(
             drives, cfam, sfam, baselines, options, echo=lambda line: typer.echo(line, err=True)

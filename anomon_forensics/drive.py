@@ -45,6 +45,27 @@ TimeSource = Literal["header", "log"]
 
 
 @dataclass(frozen=True)
+class DriveOptions:
+    """Which streams of a log make the drive, as the user chose them (None: found by type).
+    Built once from the command line and passed whole to every stage that opens a log."""
+
+    camera_topic: str | None = None
+    steering_topic: str | None = None
+    #: Dotted path of the steering value inside its message, e.g. ``drive.steering_angle``.
+    steering_field: str | None = None
+    #: Which stamps align the streams: the messages' ``header`` stamps or their ``log`` times.
+    time_source: str = "header"
+
+    def as_kwargs(self) -> dict[str, Any]:
+        return {
+            "camera_topic": self.camera_topic,
+            "steering_topic": self.steering_topic,
+            "steering_field": self.steering_field,
+            "time_source": self.time_source,
+        }
+
+
+@dataclass(frozen=True)
 class Selection:
     """Which topics and field a drive is read from, and which clock."""
 
@@ -347,9 +368,19 @@ class Drive:
         self.close()
 
 
-def open_drive(path: Path | str, **options: Any) -> Drive:
-    """Open a log as a drive. Options are those of :func:`build_plan`."""
-    return Drive(path, **options)
+def open_drive(path: Path | str, options: DriveOptions | None = None, **plan: Any) -> Drive:
+    """Open a log as the drive ``options`` choose; ``plan``: the other options of
+    :func:`build_plan` (``frame_interval_ns``, ``interpolate``, ``max_age_ns``)."""
+    return Drive(path, **(options or DriveOptions()).as_kwargs(), **plan)
 
 
-__all__ = ["Drive", "FrameBatch", "FramePlan", "Selection", "build_plan", "get_field", "open_drive"]
+__all__ = [
+    "Drive",
+    "DriveOptions",
+    "FrameBatch",
+    "FramePlan",
+    "Selection",
+    "build_plan",
+    "get_field",
+    "open_drive",
+]

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .drive import DriveOptions
 
 from .errors import ForensicsError
 from .ingest import open_log, pick_camera, pick_steering, scan_topics
@@ -134,7 +137,7 @@ def _describe_pick(role: str, pick: RolePick) -> str:
     return f"{role}: none found"
 
 
-def alignment_summary(path: Path, **options: Any) -> dict[str, Any]:
+def alignment_summary(path: Path, options: DriveOptions | None = None) -> dict[str, Any]:
     """Align the drive's camera and steering streams and summarise the result."""
     from dataclasses import asdict
 
@@ -142,7 +145,7 @@ def alignment_summary(path: Path, **options: Any) -> dict[str, Any]:
 
     from .drive import open_drive
 
-    with open_drive(path, **options) as drive:
+    with open_drive(path, options) as drive:
         plan = drive.plan
         steering = plan.steering[np.isfinite(plan.steering)]
         return {

@@ -1,8 +1,17 @@
-"""``analyze`` end to end: load the monitors, analyse each log, write its report."""
+"""``analyze`` end to end, one stage after the other, data flowing one way:
+
+    ingest -> align (``drive.py``: the aligned frame plan)
+           -> scoring (``scoring/drive_pass.py``: curves and deviations)
+           -> detection (``detection/``: channels, triggers, incidents)
+           -> evidence (``evidence.py``: the frames and predictions the report shows)
+           -> report (``report/``: writes what it is given)
+
+The log is read in one scoring pass and, while it is still open, once more for only the
+frames the report shows; the report never opens it.
+"""
 
 from __future__ import annotations
 
-import html
 import os
 import sys
 import time
@@ -10,12 +19,100 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .analysis import AnalyzeOptions, analyze_drive
+import numpy as np
+
+from .analysis import Analysis, AnalyzeOptions
+from .detection.channels import DetectionOptions, check_rule_name, deviation_channel, sensor_channel
+from .detection.incidents import find_incidents
+from .drive import DriveOptions, FramePlan, open_drive
 from .errors import UsageError
+from .evidence import gather_evidence
+from .hashing import path_sha256
+from .ingest import sniff_format
+from .monitors import load_monitor, require_a_monitor
+from .report.index import write_index
 from .report.render import write_report
+from .scoring.drive_pass import frame_interval, score_drive, sfam_stride
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
-from .triggers import RULES
+
+FORMAT_NAMES = {"mcap": "MCAP", "ros1": "ROS 1 bag", "ros2": "ROS 2 bag", "ros2-file": "ROS 2 bag"}
+
+
+def _check_rate(path: Path, plan: FramePlan, interval_ns: int) -> None:
+    median = plan.quality.median_frame_interval_ns
+    if median and median > 1.5 * interval_ns:
+        raise UsageError(
+            f"{path}: camera frames are {median / 1e6:.0f} ms apart, but the model was trained "
+            f"at {interval_ns / 1e6:.0f} ms; a slower log cannot be analysed with it"
+        )
+
+
+def _check_range(path: Path, plan: FramePlan, name: str, low: float, high: float) -> None:
+    steering = plan.steering[np.isfinite(plan.steering)]
+    if steering.size == 0:
+        raise UsageError(f"{path}: no frame has a steering command to check")
+    span = high - low
+    outside = (steering < low - 0.5 * span) | (steering > high + 0.5 * span)
+    if outside.mean() > 0.2:
+        raise UsageError(
+            f"{path}: the steering values ({steering.min():.3g} .. {steering.max():.3g}) do not "
+            f"fit the {name} model's training range ({low:.3g} .. {high:.3g}); wrong "
+            "--steering-field, other units, or a model of another vehicle"
+        )
+
+
+def analyze_drive(
+    path: Path | str,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    options: AnalyzeOptions,
+    on_batch: Callable[[int, int], None] | None = None,
+    evidence: bool = False,
+) -> Analysis:
+    """Score one drive, find its incidents and, with ``evidence``, gather what the report
+    shows of them. ``on_batch(done, total)`` reports the scoring pass's progress."""
+    require_a_monitor(cfam, sfam)
+    path = Path(path)
+    interval = frame_interval(cfam, sfam)
+    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
+    detection = options.detection
+    with open_drive(path, options.drive) as drive:
+        median = drive.plan.quality.median_frame_interval_ns
+        _check_rate(path, drive.plan, interval)
+        resample = interval if median and median < 0.75 * interval else None
+        if resample is not None:
+            drive.plan = drive.plan.resampled(resample)
+        plan = drive.plan
+        for monitor, name in ((cfam, "CFAM"), (sfam, "SFAM")):
+            if monitor is not None:
+                _check_range(path, plan, name, monitor.scale.low, monitor.scale.high)
+        timings: dict[str, float] = {}
+        scores = score_drive(drive, cfam, sfam, options.batch_size, on_batch, timings)
+        analysis = Analysis(path, plan, {}, [], None, drive.warnings, resample, stride, timings)
+        interval = analysis.frame_interval_ns
+        analysis.monitors = {
+            name: deviation_channel(s, detection, interval) for name, s in scores.items()
+        }
+        analysis.sensor = sensor_channel(scores, detection, interval, stride)
+        analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)
+        if evidence:
+            analysis.evidence = gather_evidence(drive, analysis.incidents, sfam, stride)
+    return analysis
+
+
+def describe_source(path: Path) -> dict[str, Any]:
+    """What the report says of the log it analysed: format, size and digest."""
+    size = (
+        sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+        if path.is_dir()
+        else path.stat().st_size
+    )
+    return {
+        "format": FORMAT_NAMES[sniff_format(path)],
+        "size_bytes": size,
+        "sha256": path_sha256(path),
+    }
 
 
 def _progress_printer(
@@ -58,7 +155,7 @@ def run_analysis(
     sfam_threshold: float | None = None,
     sensor_threshold: float | None = None,
     trigger: str | None = None,
-    drive_options: dict[str, Any] | None = None,
+    drive: DriveOptions | None = None,
     command: str = "anomon-forensics analyze",
     echo: Callable[[str], None] = print,
     live: bool | None = None,
@@ -67,23 +164,23 @@ def run_analysis(
     ``out/<log name>/`` plus an ``out/index.html`` listing them). Returns the summaries."""
     if not logs:
         raise UsageError("give at least one log to analyse")
-    if cfam_path is None and sfam_path is None:
-        raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")
-    if trigger not in (None, *RULES):
-        raise UsageError(f"--trigger must be one of {', '.join(RULES)}, not {trigger!r}")
-    cfam = CfamMonitor.load(cfam_path, device) if cfam_path is not None else None
-    sfam = SfamMonitor.load(sfam_path, device) if sfam_path is not None else None
+    require_a_monitor(cfam_path, sfam_path)
+    check_rule_name(trigger)
+    cfam = load_monitor(cfam_path, "cfam", device) if cfam_path is not None else None
+    sfam = load_monitor(sfam_path, "sfam", device) if sfam_path is not None else None
     models = {
-        name: path for name, path in (("cfam", cfam_path), ("sfam", sfam_path)) if path is not None
+        name: {"path": str(path), "sha256": path_sha256(path)}
+        for name, path in (("cfam", cfam_path), ("sfam", sfam_path))
+        if path is not None
     }
-    options = AnalyzeOptions(
+    detection = DetectionOptions(
         cfam_threshold=cfam_threshold,
         sfam_threshold=sfam_threshold,
         sensor_threshold=sensor_threshold,
         window=window,
         trigger=trigger,
-        **(drive_options or {}),
     )
+    options = AnalyzeOptions(drive or DriveOptions(), detection)
     names = _report_names(logs)
     if live is None:
         live = sys.stderr.isatty() and not os.environ.get("CI")
@@ -93,11 +190,11 @@ def run_analysis(
         update, stop = _progress_printer(log.name, live)
         started = time.perf_counter()
         try:
-            analysis = analyze_drive(log, cfam, sfam, options, update)
+            analysis = analyze_drive(log, cfam, sfam, options, update, evidence=True)
         finally:
             stop()
         seconds = time.perf_counter() - started
-        summary = write_report(analysis, target, models, command, sfam, options.drive_options())
+        summary = write_report(analysis, target, describe_source(log), models, command)
         summaries.append(summary)
         frames = summary["input"]["frames"]
         verdict = summary["verdict"].upper()
@@ -114,7 +211,7 @@ def run_analysis(
         for warning in analysis.warnings:
             echo(f"warning: {warning}")
     if len(logs) > 1:
-        _write_index(out, names, summaries)
+        write_index(out, names, summaries)
     return summaries
 
 
@@ -128,26 +225,3 @@ def _report_names(logs: list[Path]) -> list[str]:
             name, count = f"{base}-{count}", count + 1
         names.append(name)
     return names
-
-
-def _write_index(out: Path, names: list[str], summaries: list[dict[str, Any]]) -> None:
-    rows = []
-    for name, summary in zip(names, summaries, strict=True):
-        verdict = summary["verdict"]
-        rows.append(
-            f'<tr><td><a href="{html.escape(name)}/index.html">{html.escape(name)}</a></td>'
-            f"<td>{html.escape(verdict)}</td><td>{len(summary['incidents'])}</td>"
-            f"<td>{summary['input']['duration_s']:.1f}</td></tr>"
-        )
-    page = (
-        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
-        "<title>anomon-forensics reports</title><style>body{font-family:system-ui,sans-serif;"
-        "margin:2rem}td,th{border:1px solid #ddd;padding:.3rem .6rem}table{border-collapse:"
-        "collapse}</style></head><body><h1>Drives analysed</h1><table><tr><th>drive</th>"
-        "<th>verdict</th><th>incidents</th><th>duration (s)</th></tr>"
-        + "".join(rows)
-        + "</table></body></html>\n"
-    )
-    tmp = out / f".index.html.partial-{os.getpid()}"
-    tmp.write_text(page)
-    tmp.replace(out / "index.html")

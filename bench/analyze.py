@@ -18,9 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from anomon_forensics.allocator import keep_freed_memory
-from anomon_forensics.analysis import AnalyzeOptions, analyze_drive, sfam_stride
+from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.drive import open_drive
+from anomon_forensics.pipeline import analyze_drive
 from anomon_forensics.report.render import write_report
+from anomon_forensics.scoring.drive_pass import sfam_stride
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.scoring.energy import CfamMonitor
 from anomon_forensics.shipped import CFAM, SFAM

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from anomon_forensics import open_drive
-from anomon_forensics.detect import stored_rule
+from anomon_forensics.detection.calibrate import stored_rule
 from anomon_forensics.report.plots import curve_strip
 from anomon_forensics.scoring.energy import CfamMonitor
 from anomon_forensics.shipped import TRAINING_GUST_M_S, TRAINING_SECONDS, TRAINING_SEEDS

@@ -25,11 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from anomon_forensics.analysis import AnalyzeOptions, analyze_drive
-from anomon_forensics.detect import stored_rule
+from anomon_forensics.analysis import AnalyzeOptions
+from anomon_forensics.detection.calibrate import stored_rule
 from anomon_forensics.drive import open_drive
+from anomon_forensics.pipeline import analyze_drive
 from anomon_forensics.report.plots import curve_strip, prediction_pairs
-from anomon_forensics.scoring.dssim import SfamMonitor, frames_to_tensor
+from anomon_forensics.scoring.dssim import SfamMonitor
+from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.scoring.ssim import dssim
 from anomon_forensics.simulate import SimConfig, simulate
 
@@ -57,9 +59,9 @@ def prediction_quality(monitor: SfamMonitor, path: Path, stride: int) -> tuple[f
     offsets = np.arange(-3, 2) * stride
     window = ends[:, None] + offsets[None, :]
     predicted = monitor.predict(images[window[:, :4]], steering[window])
-    real = frames_to_tensor(images[window[:, -1]])
-    ours = dssim(frames_to_tensor(predicted), real).mean().item()
-    copy = dssim(frames_to_tensor(images[window[:, 3]]), real).mean().item()
+    real = images_to_tensor(images[window[:, -1]])
+    ours = dssim(images_to_tensor(predicted), real).mean().item()
+    copy = dssim(images_to_tensor(images[window[:, 3]]), real).mean().item()
     return ours, copy
 
 

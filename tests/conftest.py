@@ -14,6 +14,8 @@ import make_fixtures  # noqa: E402
 #: Simulator settings for the short training drives of the tests: a strong crosswind and gusts,
 #: so that a few seconds of nominal driving already show a spread of steering commands.
 WINDY = {"disturbance": 2.0, "gust": 5.0}
+#: The image size of the tests' simulated drives.
+SMALL = {"width": 64, "height": 48}
 
 CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
 
@@ -22,6 +24,40 @@ CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Every fixture log, written once per test session with the real writers."""
     return make_fixtures.write_all(tmp_path_factory.mktemp("logs"))
+
+
+@pytest.fixture(scope="session")
+def tiny_monitors(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Tiny CFAM and SFAM trained once per session on one short nominal drive, and drives to
+    analyse with them: ``nominal``, ``faulty`` (late-right) and ``weird`` (a topic name that
+    needs escaping)."""
+    from anomon_forensics.simulate import SimConfig, simulate
+    from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
+    from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
+
+    root = tmp_path_factory.mktemp("tiny")
+    nominal = root / "nominal.mcap"
+    simulate(nominal, SimConfig(seconds=14, seed=41, **SMALL, **WINDY))
+    cfam = CfamTrainOptions(preset="small", epochs=1, batch_size=32, quiet=True)
+    train_cfam([nominal], root / "cfam.pt", cfam)
+    sfam = SfamTrainOptions(
+        preset="small", epochs=1, adversarial_epochs=0, batch_size=16, quiet=True
+    )
+    train_sfam([nominal], root / "sfam.pt", sfam)
+    faulty = root / "late-right.mcap"
+    simulate(faulty, SimConfig(scenario="late-right", seconds=14, seed=42, **SMALL))
+    weird = root / "weird.mcap"
+    simulate(
+        weird, SimConfig(seconds=6, seed=43, camera_topic="<script>alert(1)</script>", **SMALL)
+    )
+    return {
+        "root": root,
+        "nominal": nominal,
+        "faulty": faulty,
+        "weird": weird,
+        "cfam": root / "cfam.pt",
+        "sfam": root / "sfam.pt",
+    }
 
 
 @pytest.fixture(scope="session")

@@ -6,48 +6,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import WINDY
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
-from anomon_forensics.simulate import SimConfig, simulate
-from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
-from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 runner = CliRunner()
-SMALL = {"width": 64, "height": 48}
 
 
-@pytest.fixture(scope="module")
-def setup(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Tiny monitors trained on one short nominal drive, and drives to analyse."""
-    root = tmp_path_factory.mktemp("analyze")
-    nominal = root / "nominal.mcap"
-    simulate(nominal, SimConfig(seconds=14, seed=41, **SMALL, **WINDY))
-    train_cfam(
-        [nominal],
-        root / "cfam.pt",
-        CfamTrainOptions(preset="small", epochs=1, batch_size=32, quiet=True),
-    )
-    train_sfam(
-        [nominal],
-        root / "sfam.pt",
-        SfamTrainOptions(preset="small", epochs=1, adversarial_epochs=0, batch_size=16, quiet=True),
-    )
-    faulty = root / "late-right.mcap"
-    simulate(faulty, SimConfig(scenario="late-right", seconds=14, seed=42, **SMALL))
-    weird = root / "weird.mcap"
-    simulate(
-        weird, SimConfig(seconds=6, seed=43, camera_topic="<script>alert(1)</script>", **SMALL)
-    )
-    return {
-        "root": root,
-        "nominal": nominal,
-        "faulty": faulty,
-        "weird": weird,
-        "cfam": root / "cfam.pt",
-        "sfam": root / "sfam.pt",
-    }
+@pytest.fixture
+def setup(tiny_monitors: dict[str, Path]) -> dict[str, Path]:
+    return tiny_monitors
 
 
 def analyze(setup: dict[str, Path], log: Path, out: Path, *extra: str) -> tuple[int, str, str]:

@@ -7,7 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from test_analyze import analyze, setup  # noqa: F401  (the module fixture)
+from test_analyze import analyze
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = [
@@ -24,7 +24,8 @@ FLAGS = [
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
-def test_report_renders_with_every_image(setup: dict[str, Path], tmp_path: Path) -> None:  # noqa: F811
+def test_report_renders_with_every_image(tiny_monitors: dict[str, Path], tmp_path: Path) -> None:
+    setup = tiny_monitors
     out = tmp_path / "report"
     code, _, stderr = analyze(setup, setup["faulty"], out, "--cfam-threshold", "0")
     assert code == 0, stderr

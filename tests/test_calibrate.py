@@ -7,17 +7,16 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import WINDY, assert_nested_close
+from conftest import SMALL, WINDY, assert_nested_close
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
-from anomon_forensics.detect import calibrate_monitor, resolution_floor
+from anomon_forensics.detection.calibrate import calibrate_monitor, resolution_floor
 from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 runner = CliRunner()
-SMALL = {"width": 64, "height": 48}
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +53,7 @@ def sfam_deviation(
     return pd.read_csv(out / "frames.csv"), json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
     setup: dict[str, Path], tmp_path: Path
 ) -> None:
@@ -150,6 +150,7 @@ def test_calibrate_refuses_faulty_drives_and_bad_options(
     assert "a.mcap: not an anomon-forensics model file" in result.stderr
 
 
+@pytest.mark.slow
 def test_analyze_keeps_the_window_span_at_its_own_frame_rate(
     setup: dict[str, Path], tmp_path: Path
 ) -> None:

@@ -104,6 +104,7 @@ def nominal_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_short_training_learns_the_steering(nominal_drive: Path) -> None:
     frames = load_frames([nominal_drive], (32, 32))
     trainer = CfamTrainer(frames, CfamTrainOptions(preset="small", batch_size=32, quiet=True))
@@ -115,6 +116,7 @@ def test_a_short_training_learns_the_steering(nominal_drive: Path) -> None:
     assert after < 0.7 * before  # the energy minimum moved toward the recorded commands
 
 
+@pytest.mark.slow
 def test_train_writes_a_loadable_calibrated_model(nominal_drive: Path, tmp_path: Path) -> None:
     out = tmp_path / "cfam.pt"
     options = CfamTrainOptions(preset="small", epochs=2, batch_size=32, quiet=True)

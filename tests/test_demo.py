@@ -10,6 +10,7 @@ from anomon_forensics.cli import app
 from anomon_forensics.shipped import CFAM, SFAM
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (CFAM.is_file() and SFAM.is_file()), reason="no shipped monitors")
 def test_demo_writes_reports_with_the_shipped_monitors(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch

@@ -3,11 +3,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anomon_forensics.alarm_rate import calibrate_channel, episode_peaks
-from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
-from anomon_forensics.sensor import SensorNorm, cross_fitted_scores, curve_features, fit_norm
-from anomon_forensics.tail import fit_gpd, fit_tail
-from anomon_forensics.triggers import (
+from anomon_forensics.detection.alarm_rate import calibrate_channel, episode_peaks
+from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.detection.sensor import (
+    SensorNorm,
+    cross_fitted_scores,
+    curve_features,
+    fit_norm,
+)
+from anomon_forensics.detection.tail import fit_gpd, fit_tail
+from anomon_forensics.detection.triggers import (
     TriggerRule,
     alarms,
     cusum,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import WINDY, assert_nested_close
+from conftest import SMALL, WINDY, assert_nested_close
 from typer.testing import CliRunner
 
 from anomon_forensics.baselines.motion import MotionMonitor, horizontal_shifts
@@ -19,7 +19,7 @@ from anomon_forensics.baselines.regressor import (
     train_regressor,
 )
 from anomon_forensics.cli import app
-from anomon_forensics.detect import calibrate_monitor, stored_rule
+from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
 from anomon_forensics.evaluation.metrics import (
     alarm_onsets,
     event_outcome,
@@ -33,7 +33,6 @@ from anomon_forensics.train.data import load_frames
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 runner = CliRunner()
-SMALL = {"width": 64, "height": 48}
 
 
 def test_auroc_is_the_share_of_positive_negative_pairs_ranked_right() -> None:
@@ -252,6 +251,7 @@ def test_the_baselines_calibrate_like_the_monitors(setup: dict[str, Path], tmp_p
     assert calibrated.rule == stored_rule({"detection": expected})
 
 
+@pytest.mark.slow
 def test_evaluate_reads_an_engineers_labels(setup: dict[str, Path], tmp_path: Path) -> None:
     """A real drive has no simulator truth: its fault, labelled by hand in seconds from the
     first frame, is scored exactly as the simulator's truth scores it."""

@@ -7,7 +7,7 @@ import make_fixtures as fx
 import numpy as np
 import pytest
 
-from anomon_forensics import open_drive, open_log, scan_topics
+from anomon_forensics import DriveOptions, open_drive, open_log, scan_topics
 from anomon_forensics.errors import (
     FieldPathError,
     LogOpenError,
@@ -48,7 +48,7 @@ def test_every_format_round_trips_frames_and_commands(logs: dict[str, Path], fmt
 
 
 def test_log_time_source_uses_the_recorders_clock(logs: dict[str, Path]) -> None:
-    with open_drive(logs["mcap"], time_source="log") as drive:
+    with open_drive(logs["mcap"], DriveOptions(time_source="log")) as drive:
         assert drive.plan.stamp_ns[0] == fx.T0 + 3_000_000
 
 
@@ -169,12 +169,12 @@ def test_missing_path_is_refused(tmp_path: Path) -> None:
 
 def test_unknown_field_path_names_the_type(logs: dict[str, Path]) -> None:
     with pytest.raises(FieldPathError, match=r"drive\.nope.*AckermannDriveStamped"):
-        open_drive(logs["mcap"], steering_field="drive.nope")
+        open_drive(logs["mcap"], DriveOptions(steering_field="drive.nope"))
 
 
 def test_unknown_topic_lists_the_topics(logs: dict[str, Path]) -> None:
     with pytest.raises(UnknownTopicError, match="/vehicle/cmd"):
-        open_drive(logs["mcap"], camera_topic="/nope")
+        open_drive(logs["mcap"], DriveOptions(camera_topic="/nope"))
 
 
 def test_no_camera_topic(corpus: Path) -> None:

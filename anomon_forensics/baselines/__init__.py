@@ -5,5 +5,6 @@
 - :mod:`.motion`: the camera's yaw between frames from phase correlation, fitted to the
   command on nominal drives; its residual rivals SFAM.
 
-Both are calibrated and triggered exactly like the monitors (:mod:`anomon_forensics.detect`).
+Both are calibrated and triggered exactly like the monitors
+(:mod:`anomon_forensics.detection.calibrate`).
 """

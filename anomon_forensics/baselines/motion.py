@@ -17,8 +17,8 @@ import numpy as np
 import numpy.typing as npt
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
-from anomon_forensics.drive import open_drive
+from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import load_model, save_model
 from anomon_forensics.train.data import load_frames
@@ -65,12 +65,12 @@ def _drive_shifts(
 
 
 def train_motion(
-    paths: list[Path], out: Path, options: MotionOptions, **drive: Any
+    paths: list[Path], out: Path, options: MotionOptions, drive: DriveOptions | None = None
 ) -> dict[str, Any]:
     """Fit ``u = a * shift + b`` on the training part, calibrate on the held-back part."""
     if options.stride < 1:
         raise UsageError("--stride must be at least 1")
-    frames = load_frames(paths, SIZE, options.held_back_fraction, **drive)
+    frames = load_frames(paths, SIZE, options.held_back_fraction, drive)
     shifts = _drive_shifts(frames.images, frames.log_index, options.stride)
     ok = np.isfinite(shifts) & np.isfinite(frames.steering)
     fit = ok & ~frames.held_back
@@ -129,10 +129,10 @@ class MotionMonitor:
         return np.abs(steering - (self.slope * shifts + self.intercept))
 
     def score_drive(
-        self, path: Path, **drive: Any
+        self, path: Path, drive: DriveOptions | None = None
     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
         """Frame stamps ``(F,)`` of the log and the residual on each."""
-        with open_drive(path, **drive) as opened:
+        with open_drive(path, drive) as opened:
             median = opened.plan.quality.median_frame_interval_ns
             if median and abs(median - self.frame_interval_ns) > 0.25 * self.frame_interval_ns:
                 raise UsageError(

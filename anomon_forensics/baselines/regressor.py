@@ -17,14 +17,16 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate_monitor, legacy_fields, stored_rule
-from anomon_forensics.drive import open_drive
+from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import load_model, save_model
+from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.models.steering import SteeringScale
-from anomon_forensics.scoring.energy import images_to_tensor
+from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.train.cfam import augment
-from anomon_forensics.train.data import load_frames
+from anomon_forensics.train.common import keep_if_best, restore_best
+from anomon_forensics.train.data import FrameSet, load_frames
+from anomon_forensics.train.loop import TrainOptions, finish, run_epochs
 from anomon_forensics.train.progress import TrainingProgress
 
 SIZE = 128
@@ -49,15 +51,8 @@ class SteeringRegressor(nn.Module):
 
 
 @dataclass(frozen=True)
-class RegressorOptions:
-    epochs: int = 5
-    batch_size: int = 64
-    lr: float = 1e-3
-    seed: int = 0
-    held_back_fraction: float = 0.2
-    false_alarms_per_hour: float = 1.0
-    window: int = 10
-    quiet: bool = False
+class RegressorOptions(TrainOptions):
+    pass
 
 
 def _predict(model: SteeringRegressor, images: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64]:
@@ -70,47 +65,86 @@ def _predict(model: SteeringRegressor, images: npt.NDArray[np.uint8]) -> npt.NDA
     return np.concatenate(out) if out else np.zeros(0)
 
 
+class RegressorTrainer:
+    """Least squares on the training frames; the held-back frames pick the best epoch."""
+
+    def __init__(self, frames: FrameSet, options: RegressorOptions) -> None:
+        torch.manual_seed(options.seed)
+        self.frames = frames
+        self.options = options
+        self.generator = torch.Generator().manual_seed(options.seed)
+        self.train = np.flatnonzero(~frames.held_back)
+        self.held = np.flatnonzero(frames.held_back)
+        if self.train.size < 2 or self.held.size < 2:
+            raise UsageError("too few frames to train the steering regressor")
+        self.scale = SteeringScale.fit(frames.steering[self.train])
+        self.target = self.scale.normalise(torch.from_numpy(frames.steering).float())
+        self.model = SteeringRegressor()
+        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=options.lr)
+        self.epoch = 0
+        self.history: list[dict[str, float]] = []
+        self.best: dict[str, Any] | None = None
+
+    def batches_per_epoch(self) -> int:
+        return int(np.ceil(self.train.size / self.options.batch_size))
+
+    def run_epoch(self, progress: TrainingProgress) -> dict[str, float]:
+        self.model.train()
+        order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train)
+        total = 0.0
+        for start in range(0, order.size, self.options.batch_size):
+            index = order[start : start + self.options.batch_size]
+            x = augment(images_to_tensor(self.frames.images[index]), self.generator)
+            loss = F.mse_loss(self.model(x), self.target[index])
+            self.optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimiser.step()
+            total += float(loss.detach())
+            progress.step({"loss": float(loss.detach())})
+        held = self.held
+        predicted = _predict(self.model, self.frames.images[held])
+        residual = np.abs(predicted - self.target[held].double().numpy())
+        self.epoch += 1
+        summary = {
+            "loss": total / self.batches_per_epoch(),
+            "val_median_deviation": float(np.median(residual)) / 2,  # share of the range
+        }
+        self.history.append(summary)
+        self.best = keep_if_best(self.best, summary["val_median_deviation"], self.epoch, self.model)
+        return summary
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimiser": self.optimiser.state_dict(),
+            "epoch": self.epoch,
+            "history": self.history,
+            "best": self.best,
+            "generator": self.generator.get_state(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.epoch = int(state["epoch"])
+        self.history = list(state["history"])
+        self.best = state.get("best")
+        self.generator.set_state(state["generator"])
+
+    def use_best(self) -> None:
+        restore_best(self.best, self.model)
+
+
 def train_regressor(
-    paths: list[Path], out: Path, options: RegressorOptions, **drive: Any
+    paths: list[Path], out: Path, options: RegressorOptions, drive: DriveOptions | None = None
 ) -> dict[str, Any]:
     """Train on the training part of ``paths``, calibrate on the held-back part, save."""
     if options.epochs < 1:
         raise UsageError("--epochs must be at least 1")
-    frames = load_frames(paths, (SIZE, SIZE), options.held_back_fraction, **drive)
-    torch.manual_seed(options.seed)
-    generator = torch.Generator().manual_seed(options.seed)
-    train = np.flatnonzero(~frames.held_back)
-    held = np.flatnonzero(frames.held_back)
-    if train.size < 2 or held.size < 2:
-        raise UsageError("too few frames to train the steering regressor")
-    scale = SteeringScale.fit(frames.steering[train])
-    target = scale.normalise(torch.from_numpy(frames.steering).float())
-    model = SteeringRegressor()
-    optimiser = torch.optim.Adam(model.parameters(), lr=options.lr)
-    rng = np.random.default_rng(options.seed)
-    batches = int(np.ceil(train.size / options.batch_size))
-    history = []
-    with TrainingProgress("regressor", options.epochs, batches, options.quiet) as bar:
-        for epoch in range(options.epochs):
-            model.train()
-            order = rng.permutation(train)
-            total = 0.0
-            for start in range(0, order.size, options.batch_size):
-                index = order[start : start + options.batch_size]
-                x = augment(images_to_tensor(frames.images[index]), generator)
-                loss = F.mse_loss(model(x), target[index])
-                optimiser.zero_grad(set_to_none=True)
-                loss.backward()
-                optimiser.step()
-                total += float(loss.detach())
-                bar.step({"loss": float(loss.detach())})
-            residual = np.abs(_predict(model, frames.images[held]) - target[held].double().numpy())
-            summary = {
-                "loss": total / batches,
-                "val_median_deviation": float(np.median(residual)) / 2,  # share of the range
-            }
-            history.append(summary)
-            bar.epoch(epoch + 1, summary)
+    frames = load_frames(paths, (SIZE, SIZE), options.held_back_fraction, drive)
+    trainer = RegressorTrainer(frames, options)
+    run_epochs(trainer, "regressor", options.epochs, out, frames, options)
+    model, scale, held, history = trainer.model, trainer.scale, trainer.held, trainer.history
     predicted = scale.low + (_predict(model, frames.images[held]) + 1) / 2 * scale.span
     residual = np.abs(frames.steering[held] - predicted)
     detection = calibrate_monitor(
@@ -134,7 +168,7 @@ def train_regressor(
         "detection": detection,
         "provenance": {"logs": frames.logs, "options": asdict(options), "history": history},
     }
-    save_model(out, "regressor", payload)
+    finish(out, "regressor", payload)
     return payload
 
 
@@ -167,10 +201,10 @@ class RegressorMonitor:
         return np.abs(steering - self.predict(images))
 
     def score_drive(
-        self, path: Path, **drive: Any
+        self, path: Path, drive: DriveOptions | None = None
     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
         """Frame stamps ``(F,)`` of the log and the residual on each."""
-        with open_drive(path, **drive) as opened:
+        with open_drive(path, drive) as opened:
             stamps, scores = [], []
             for batch in opened.batches((SIZE, SIZE), 256):
                 stamps.append(batch.stamp_ns)

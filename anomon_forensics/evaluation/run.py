@@ -16,18 +16,15 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from anomon_forensics.analysis import (
-    Analysis,
-    AnalyzeOptions,
-    SensorChannel,
-    SensorPart,
-    analyze_drive,
-)
-from anomon_forensics.detect import stored_rule
+from anomon_forensics.analysis import Analysis, AnalyzeOptions
+from anomon_forensics.detection.calibrate import stored_rule
+from anomon_forensics.detection.channels import Channel, paper_rule_channels
+from anomon_forensics.detection.triggers import TriggerRule
+from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
+from anomon_forensics.pipeline import analyze_drive
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.scoring.energy import CfamMonitor
-from anomon_forensics.triggers import TriggerRule
 
 from .labels import labels_path, read_labels
 
@@ -38,7 +35,7 @@ class Baseline(Protocol):
     frame_interval_ns: int
 
     def score_drive(
-        self, path: Path, **drive: Any
+        self, path: Path, drive: DriveOptions | None = None
     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]: ...
 
 
@@ -47,7 +44,7 @@ KOFN_SUFFIX = " (k-of-n)"
 
 
 @dataclass
-class MonitorScores:
+class ChannelScores:
     """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
     frames are over its threshold and when it is triggered, both ``(F,)``."""
 
@@ -56,8 +53,12 @@ class MonitorScores:
     trigger: npt.NDArray[np.bool_]
 
     @classmethod
-    def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> MonitorScores:
+    def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> ChannelScores:
         return cls(deviation, rule.anomalous(deviation), rule.fires(deviation))
+
+    @classmethod
+    def of_channel(cls, channel: Channel) -> ChannelScores:
+        return cls(channel.deviation, channel.anomalous, channel.trigger)
 
 
 @dataclass
@@ -67,7 +68,7 @@ class ScoredDrive:
     #: The truth's fault intervals: ``kind``, ``fault_class``, ``start_ns``, ``end_ns``, ...
     faults: list[dict[str, Any]]
     stamp_ns: npt.NDArray[np.int64]
-    scores: dict[str, MonitorScores] = field(default_factory=dict)
+    scores: dict[str, ChannelScores] = field(default_factory=dict)
 
     @property
     def seconds(self) -> float:
@@ -174,37 +175,24 @@ def evaluate_drives(
         drive = ScoredDrive(log, scenario, faults, stamps)
         drive.scores.update(channel_scores(analysis))
         for baseline in baselines:
-            at, values = baseline.score_drive(log, **options.drive_options())
-            rule = stored_rule(baseline.record, "deviation", options.trigger)
+            at, values = baseline.score_drive(log, options.drive)
+            rule = stored_rule(baseline.record, "deviation", options.detection.trigger)
             assert rule is not None  # every model file has a deviation rule
             rule = rule.at_interval(analysis.frame_interval_ns)
-            drive.scores[baseline.name] = MonitorScores.of(_on_frames(stamps, at, values), rule)
+            drive.scores[baseline.name] = ChannelScores.of(_on_frames(stamps, at, values), rule)
         drives.append(drive)
         echo(f"[{number}/{len(with_truth)}] {log.name}: {drive.scenario}, {stamps.size} frames")
     monitors = list(drives[0].scores) if drives else []
     return EvaluationSet(drives, monitors, skipped)
 
 
-def channel_scores(analysis: Analysis) -> dict[str, MonitorScores]:
+def channel_scores(analysis: Analysis) -> dict[str, ChannelScores]:
     """Every channel of an analysis under its own rule, and under k-of-n where that differs."""
-    out: dict[str, MonitorScores] = {}
-    interval = analysis.frame_interval_ns
-    for name, result in analysis.monitors.items():
-        out[name] = MonitorScores(result.deviation, result.anomalous, result.trigger)
-        kofn = stored_rule(result.model, "deviation", "k-of-n")
-        if kofn is not None and result.rule.rule != "k-of-n":
-            out[name + KOFN_SUFFIX] = MonitorScores.of(result.deviation, kofn.at_interval(interval))
-    sensor = analysis.sensor
-    if sensor is not None:
-        out["sensor"] = MonitorScores(sensor.deviation, sensor.anomalous, sensor.trigger)
-        parts = []
-        for part in sensor.parts:
-            kofn = stored_rule(analysis.monitors[part.monitor].model, "sensor", "k-of-n")
-            if kofn is not None and part.rule.rule != "k-of-n":
-                parts.append(SensorPart(part.monitor, part.score, kofn.at_interval(interval)))
-        if parts:
-            kofn_channel = SensorChannel(parts)
-            out["sensor" + KOFN_SUFFIX] = MonitorScores(
-                kofn_channel.deviation, kofn_channel.anomalous, kofn_channel.trigger
-            )
+    channels = analysis.channels()
+    again = paper_rule_channels(channels, analysis.frame_interval_ns)
+    out = {}
+    for name, channel in channels.items():
+        out[name] = ChannelScores.of_channel(channel)
+        if name in again:
+            out[name + KOFN_SUFFIX] = ChannelScores.of_channel(again[name])
     return out

@@ -7,8 +7,6 @@ is never unpickled into arbitrary objects.
 
 from __future__ import annotations
 
-import hashlib
-import os
 import pickle
 import zipfile
 from pathlib import Path
@@ -17,6 +15,7 @@ from typing import Any
 import torch
 
 from anomon_forensics.errors import ForensicsError
+from anomon_forensics.folders import atomic_file
 
 FORMAT_NAME = "anomon-forensics-model"
 FORMAT_VERSION = 1
@@ -51,13 +50,8 @@ def save_model(path: Path, kind: str, payload: dict[str, Any]) -> None:
     """Write a model file atomically (a temporary file renamed into place)."""
     record = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "kind": kind, **payload}
     _check_plain(record, "model")
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    try:
+    with atomic_file(Path(path)) as tmp:
         torch.save(record, tmp)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def load_model(path: Path | str, kind: str | tuple[str, ...]) -> dict[str, Any]:
@@ -86,11 +80,3 @@ def load_model(path: Path | str, kind: str | tuple[str, ...]) -> dict[str, Any]:
             path, f"a {record.get('kind')} model, not a {' or '.join(kinds)} model"
         )
     return record
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as stream:
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()

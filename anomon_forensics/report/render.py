@@ -1,8 +1,10 @@
 """Write the report folder of one analysis: summary.json, frames.csv, curves.npz, figures/,
 index.html (DESIGN.md sections 4 and 9).
 
-Everything is written into a staging folder beside the target and renamed into place when
-complete, so an interrupted run never leaves a half report that looks whole.
+A pure sink: it writes what it is given (the analysis with its evidence, the source's and
+models' descriptions) and never reads the log or runs a network. Everything is written into
+a staging folder beside the target and renamed into place when complete, so an interrupted
+run never leaves a half report that looks whole.
 """
 
 from __future__ import annotations
@@ -17,34 +19,23 @@ import jinja2
 import numpy as np
 
 from anomon_forensics import __version__
-from anomon_forensics.alarm_rate import FalseAlarmEstimate
-from anomon_forensics.analysis import (
-    HISTORY,
-    Analysis,
-    Incident,
-    SensorChannel,
-    expected_false_alarms,
-)
-from anomon_forensics.drive import open_drive
+from anomon_forensics.analysis import Analysis
+from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
+from anomon_forensics.detection.channels import SensorChannel, expected_false_alarms
+from anomon_forensics.detection.triggers import alarms
 from anomon_forensics.errors import UsageError
 from anomon_forensics.folders import replace_folder, staging_for
-from anomon_forensics.models.checkpoint import file_sha256
-from anomon_forensics.scoring.dssim import SfamMonitor
-from anomon_forensics.train.data import path_sha256
-from anomon_forensics.triggers import alarms
 
 from . import plots
 
 SCHEMA_VERSION = 1
-STRIP_FRAMES = 6
-DISPLAY_SIZE = (160, 120)
 TEMPLATE_DIRS = (
     Path(__file__).resolve().parents[2] / "reports" / "templates",  # a checkout
     Path(__file__).resolve().parents[1] / "templates",  # an installed wheel
 )
 
 
-def _template() -> jinja2.Template:
+def template(name: str = "report.html.j2") -> jinja2.Template:
     folders = [str(d) for d in TEMPLATE_DIRS if d.is_dir()]
     environment = jinja2.Environment(
         loader=jinja2.FileSystemLoader(folders),
@@ -52,28 +43,30 @@ def _template() -> jinja2.Template:
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
     )
-    return environment.get_template("report.html.j2")
+    return environment.get_template(name)
 
 
-def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> dict[str, Any]:
-    """The ``summary.json`` content; the same input and options give the same summary."""
+def build_summary(
+    analysis: Analysis,
+    source: dict[str, Any],
+    models: dict[str, dict[str, str]],
+    command: str,
+) -> dict[str, Any]:
+    """The ``summary.json`` content; the same input and options give the same summary.
+    ``source``: the log's ``format``, ``size_bytes`` and ``sha256``; ``models``: each
+    monitor's model file ``path`` and ``sha256``."""
     plan = analysis.plan
     path = analysis.path
     selection = plan.selection
     start, end = (int(plan.stamp_ns[0]), int(plan.stamp_ns[-1])) if len(plan) else (0, 0)
-    size = (
-        sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
-        if path.is_dir()
-        else path.stat().st_size
-    )
     model_info = {}
     monitor_info = {}
     for name, result in analysis.monitors.items():
         record = result.model
         provenance = record["provenance"]
         model_info[name] = {
-            "path": str(models[name]),
-            "sha256": file_sha256(models[name]),
+            "path": models[name]["path"],
+            "sha256": models[name]["sha256"],
             "kind": name,
             "steering": record["steering"],
             "grid_size": int(result.grid.size),
@@ -92,11 +85,7 @@ def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> 
         }
     for name, channel in analysis.channels().items():
         fired = channel.trigger
-        rules = (
-            [p.rule for p in channel.parts]
-            if isinstance(channel, SensorChannel)
-            else [channel.rule]
-        )
+        rules = channel.rules if isinstance(channel, SensorChannel) else [channel.rule]
         monitor_info[name] = {
             "frames_scored": int(channel.scored.sum()),
             "anomalous_frames": int(channel.anomalous.sum()),
@@ -112,9 +101,9 @@ def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> 
         "input": {
             "path": str(path),
             "name": path.name,
-            "format": _format_of(path),
-            "size_bytes": size,
-            "sha256": path_sha256(path),
+            "format": source["format"],
+            "size_bytes": source["size_bytes"],
+            "sha256": source["sha256"],
             "topics": {
                 "camera": selection.camera_topic,
                 "camera_type": selection.camera_type,
@@ -130,7 +119,7 @@ def build_summary(analysis: Analysis, models: dict[str, Path], command: str) -> 
         },
         "models": model_info,
         "monitors": monitor_info,
-        "false_alarms": false_alarm_summary(expected_false_alarms(analysis)),
+        "false_alarms": false_alarm_summary(expected_false_alarms(analysis.monitors)),
         "incidents": [incident.as_dict() for incident in analysis.incidents],
         "data_quality": plan.quality.as_dict(),
         "warnings": analysis.warnings,
@@ -168,14 +157,6 @@ def false_alarm_summary(estimates: dict[str, FalseAlarmEstimate | None]) -> dict
         "notes": unsupported,
         "text": text,
     }
-
-
-def _format_of(path: Path) -> str:
-    from anomon_forensics.ingest import sniff_format
-
-    return {"mcap": "MCAP", "ros1": "ROS 1 bag", "ros2": "ROS 2 bag", "ros2-file": "ROS 2 bag"}[
-        sniff_format(path)
-    ]
 
 
 def write_frames_csv(analysis: Analysis, target: Path) -> None:
@@ -226,86 +207,48 @@ def write_curves(analysis: Analysis, target: Path) -> None:
     np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
 
 
-def _strip_positions(incident: Incident) -> list[int]:
-    """Up to :data:`STRIP_FRAMES` frames spread across an incident."""
-    span = np.arange(incident.start_index, incident.end_index + 1)
-    picks = np.unique(np.linspace(0, span.size - 1, min(STRIP_FRAMES, span.size)).round())
-    return [int(span[int(i)]) for i in picks]
-
-
-def _incident_figures(
-    analysis: Analysis, figures: Path, sfam: SfamMonitor | None, options: dict[str, Any]
-) -> list[dict[str, Any]]:
-    """Strip, curves and predicted-vs-real figures of every incident (needs a third pass that
-    decodes only the frames shown)."""
-    if not analysis.incidents:
-        return []
+def _incident_figures(analysis: Analysis, figures: Path) -> list[dict[str, Any]]:
+    """Strip, curves and predicted-vs-real figures of every incident, from its evidence."""
     monitors = analysis.monitors
-    chosen = {i.id: _strip_positions(i) for i in analysis.incidents}
-    needed = {p for positions in chosen.values() for p in positions}
-    if sfam is not None:
-        step = analysis.sfam_stride
-        needed |= {
-            p - k * step for positions in chosen.values() for p in positions for k in range(5)
-        }
-    needed = {p for p in needed if 0 <= p < len(analysis.plan)}
-    sizes = [DISPLAY_SIZE] + ([sfam.image_size] if sfam is not None else [])
-    display: dict[int, np.ndarray] = {}
-    small: dict[int, np.ndarray] = {}
-    with open_drive(
-        analysis.path, frame_interval_ns=options.get("frame_interval_ns"), **options["drive"]
-    ) as drive:
-        for batch in drive.batches(DISPLAY_SIZE, 64, also=sizes[1:], only=sorted(needed)):
-            for row, position in enumerate(batch.index.tolist()):
-                display[position] = batch.images[row]
-                if sfam is not None:
-                    small[position] = batch.extra.get(sfam.image_size, batch.images)[row]
     t_s = analysis.t_s
     steering = analysis.plan.steering
     out = []
     for incident in analysis.incidents:
-        positions = [p for p in chosen[incident.id] if p in display]
-        titles = [f"t={t_s[p]:.2f} s" for p in positions]
+        evidence = analysis.evidence.get(incident.id)
         items = []
-        name = f"incident_{incident.id}_frames.png"
-        plots.frame_strip([display[p] for p in positions], titles).savefig(figures / name, dpi=100)
-        items.append({"title": "Frames across the incident", "file": name})
-        for key, ylabel, label in (
-            ("cfam", "energy", "CFAM energy curves (Figs. 5-6)"),
-            ("sfam", "DSSIM", "SFAM DSSIM curves (Figs. 8-9)"),
-        ):
-            result = monitors.get(key)
-            if result is None:
-                continue
-            shown = [p for p in positions if np.isfinite(result.curves[p]).all()]
-            if not shown:
-                continue
-            figure = plots.curve_strip(
-                [display[p] for p in shown],
-                result.curves[shown],
-                result.grid,
-                [float(steering[p]) for p in shown],
-                [f"t={t_s[p]:.2f} s" for p in shown],
-                ylabel=ylabel,
-            )
-            name = f"incident_{incident.id}_{key}.png"
-            figure.savefig(figures / name, dpi=100)
-            items.append({"title": label, "file": name})
-        if sfam is not None and "sfam" in monitors:
-            step = analysis.sfam_stride
-            offsets = [step * k for k in range(HISTORY, -1, -1)]  # p-4s .. p
-            pairs = [
-                p
-                for p in positions
-                if all(p - o in small for o in offsets)
-                and np.isfinite([steering[p - o] for o in offsets]).all()
-            ]
-            if pairs:
-                history = np.stack([np.stack([small[p - o] for o in offsets[:-1]]) for p in pairs])
-                actions = np.stack([[steering[p - o] for o in offsets] for p in pairs])
-                predicted = sfam.predict(history, actions)
+        if evidence is not None and evidence.positions:
+            positions = evidence.positions
+            display = dict(zip(positions, evidence.frames, strict=True))
+            titles = [f"t={t_s[p]:.2f} s" for p in positions]
+            name = f"incident_{incident.id}_frames.png"
+            plots.frame_strip(evidence.frames, titles).savefig(figures / name, dpi=100)
+            items.append({"title": "Frames across the incident", "file": name})
+            for key, ylabel, label in (
+                ("cfam", "energy", "CFAM energy curves (Figs. 5-6)"),
+                ("sfam", "DSSIM", "SFAM DSSIM curves (Figs. 8-9)"),
+            ):
+                result = monitors.get(key)
+                if result is None:
+                    continue
+                shown = [p for p in positions if np.isfinite(result.curves[p]).all()]
+                if not shown:
+                    continue
+                figure = plots.curve_strip(
+                    [display[p] for p in shown],
+                    result.curves[shown],
+                    result.grid,
+                    [float(steering[p]) for p in shown],
+                    [f"t={t_s[p]:.2f} s" for p in shown],
+                    ylabel=ylabel,
+                )
+                name = f"incident_{incident.id}_{key}.png"
+                figure.savefig(figures / name, dpi=100)
+                items.append({"title": label, "file": name})
+            if evidence.predicted_at:
                 figure = plots.prediction_pairs(
-                    [small[p] for p in pairs], list(predicted), [f"t={t_s[p]:.2f} s" for p in pairs]
+                    evidence.real,
+                    evidence.predicted,
+                    [f"t={t_s[p]:.2f} s" for p in evidence.predicted_at],
                 )
                 name = f"incident_{incident.id}_prediction.png"
                 figure.savefig(figures / name, dpi=100)
@@ -322,12 +265,12 @@ def _incident_figures(
 def write_report(
     analysis: Analysis,
     out: Path,
-    models: dict[str, Path],
+    source: dict[str, Any],
+    models: dict[str, dict[str, str]],
     command: str,
-    sfam: SfamMonitor | None = None,
-    drive_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write the whole report folder at ``out`` atomically; return the summary."""
+    """Write the whole report folder at ``out`` atomically; return the summary. ``source``
+    and ``models``: see :func:`build_summary`."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a folder")
@@ -338,15 +281,14 @@ def write_report(
     figures = staging / "figures"
     figures.mkdir()
     try:
-        summary = build_summary(analysis, models, command)
+        summary = build_summary(analysis, source, models, command)
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         write_frames_csv(analysis, staging / "frames.csv")
         write_curves(analysis, staging / "curves.npz")
         _timeline(analysis, figures)
-        options = {"drive": drive_options or {}, "frame_interval_ns": analysis.resampled_to_ns}
-        incident_figures = _incident_figures(analysis, figures, sfam, options)
+        incident_figures = _incident_figures(analysis, figures)
         quality_rows = _quality_rows(summary["data_quality"])
-        html = _template().render(
+        html = template().render(
             summary=summary, incident_figures=incident_figures, quality_rows=quality_rows
         )
         (staging / "index.html").write_text(html)
@@ -363,7 +305,7 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
         for name, channel in channels.items()
     ]
     cusum = [
-        all(p.rule.rule == "cusum" for p in channel.parts)
+        all(r.rule == "cusum" for r in channel.rules)
         if isinstance(channel, SensorChannel)
         else channel.rule.rule == "cusum"
         for channel in channels.values()

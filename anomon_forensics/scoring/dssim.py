@@ -30,6 +30,7 @@ from torch import Tensor, nn
 
 from anomon_forensics.models.sfam import PredNet, PredNetState
 
+from .images import images_to_tensor
 from .ssim import dssim, ssim_candidates
 
 
@@ -310,12 +311,6 @@ def naive_dssim_curves(
     return dssim(predicted.flatten(0, 1), expanded.flatten(0, 1)).reshape(predicted.shape[:2])
 
 
-def frames_to_tensor(images: npt.NDArray[np.uint8], device: torch.device | str = "cpu") -> Tensor:
-    """``(..., H, W, 3)`` uint8 -> ``(..., 3, H, W)`` float32 in [0, 1]."""
-    tensor = torch.from_numpy(np.ascontiguousarray(images)).to(device)
-    return tensor.movedim(-1, -3).float().div_(255.0)
-
-
 class SfamMonitor:
     """A trained SFAM model file, ready to score frame windows.
 
@@ -324,6 +319,8 @@ class SfamMonitor:
     ``x_{t+1}`` and ``recorded: (B,)`` the command for the transition, ``u_{t+1}``. Returns
     ``dssim (B, M)`` and the per-frame scores.
     """
+
+    name = "sfam"
 
     def __init__(self, record: dict[str, object], device: str = "cpu") -> None:
         from anomon_forensics.models.sfam import SfamConfig
@@ -363,9 +360,9 @@ class SfamMonitor:
     ) -> tuple[npt.NDArray[np.float32], object]:
         from .energy import score_curves
 
-        frames = frames_to_tensor(history, self.device)
+        frames = images_to_tensor(history, self.device)
         normalised = self.scale.normalise(torch.from_numpy(actions).float()).to(self.device)
-        curves = self.scorer.curves(frames, normalised, frames_to_tensor(target, self.device))
+        curves = self.scorer.curves(frames, normalised, images_to_tensor(target, self.device))
         values = curves.cpu().numpy()
         return values, score_curves(values, self.grid, recorded)
 
@@ -375,7 +372,7 @@ class SfamMonitor:
     ) -> npt.NDArray[np.uint8]:
         """The predicted next frame under ``actions: (B, 5)`` (the last is u_{t+1}),
         ``(B, H, W, 3)`` uint8."""
-        frames = frames_to_tensor(history, self.device)
+        frames = images_to_tensor(history, self.device)
         normalised = self.scale.normalise(torch.from_numpy(actions).float()).to(self.device)
         prediction, _ = self.model(frames, normalised)
         return (prediction.movedim(1, -1).cpu().numpy() * 255 + 0.5).astype(np.uint8)

@@ -18,11 +18,7 @@ from torch import Tensor
 
 from anomon_forensics.models.cfam import Discriminator
 
-
-def images_to_tensor(images: npt.NDArray[np.uint8], device: torch.device | str = "cpu") -> Tensor:
-    """``(B, H, W, 3)`` uint8 RGB -> ``(B, 3, H, W)`` float32 in [0, 1]."""
-    tensor = torch.from_numpy(np.ascontiguousarray(images)).to(device)
-    return tensor.permute(0, 3, 1, 2).float().div_(255.0)
+from .images import images_to_tensor
 
 
 class EnergyScorer:
@@ -112,6 +108,8 @@ class CfamMonitor:
     ``recorded: (B,)`` commands returns ``energy (B, N)`` and the per-frame scores.
     """
 
+    name = "cfam"
+
     def __init__(self, record: dict[str, object], device: str = "cpu") -> None:
         from anomon_forensics.models.cfam import CfamConfig
         from anomon_forensics.models.steering import SteeringScale
@@ -125,6 +123,7 @@ class CfamMonitor:
         steering: dict[str, float] = record["steering"]  # type: ignore[assignment]
         self.scale = SteeringScale(float(steering["low"]), float(steering["high"]))
         self.image_size = (config.image_size, config.image_size)
+        self.frame_interval_ns = int(record["frame_interval_ns"])  # type: ignore[call-overload]
         self.set_grid(int(steering["grid_size"]))
 
     @classmethod

@@ -5,7 +5,6 @@ from __future__ import annotations
 import heapq
 import json
 import math
-import os
 import shutil
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -15,6 +14,7 @@ import cv2
 import numpy as np
 
 from anomon_forensics.errors import UsageError
+from anomon_forensics.folders import atomic_file, staging_for
 from anomon_forensics.writers import LogWriter, stamp
 
 from .dither import Dither
@@ -244,8 +244,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         x=x0 - lane * math.sin(h0), y=y0 + lane * math.cos(h0), yaw=h0, speed=speed
     )
 
-    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    staging.mkdir()
+    staging = staging_for(out)
     tmp = staging / out.name  # the final name, so a ROS 2 bag's storage files match it
     writer_format = {"mcap": "mcap", "ros1": "ros1", "ros2": "ros2"}[fmt]
     truth = FrameTruth()
@@ -308,9 +307,8 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
         "vehicle": asdict(env.vehicle),
         "frames": asdict(truth),
     }
-    tmp_truth = truth_path.with_name(f".{truth_path.name}.partial")
-    tmp_truth.write_text(json.dumps(record, indent=1))
-    tmp_truth.replace(truth_path)
+    with atomic_file(truth_path) as tmp_truth:
+        tmp_truth.write_text(json.dumps(record, indent=1))
     return record
 
 

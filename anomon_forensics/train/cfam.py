@@ -13,41 +13,32 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
-from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.models.steering import SteeringScale
-from anomon_forensics.scoring.energy import EnergyScorer, images_to_tensor, score_curves
+from anomon_forensics.scoring.energy import EnergyScorer, score_curves
+from anomon_forensics.scoring.images import images_to_tensor
 
 from .common import (
-    fingerprint,
     held_back_detection,
     keep_if_best,
-    load_resume,
     model_payload,
     restore_best,
-    resume_path,
 )
 from .data import FrameSet, load_frames
+from .loop import TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
 
 
 @dataclass(frozen=True)
-class CfamTrainOptions:
+class CfamTrainOptions(TrainOptions):
     preset: str = "paper"
     epochs: int = 12
-    batch_size: int = 64
-    lr: float = 1e-3
-    seed: int = 0
-    device: str = "cpu"
-    held_back_fraction: float = 0.2
-    false_alarms_per_hour: float = 1.0
-    window: int = 10
     grid_size: int = 15
     augment: bool = True
     #: Weight of the contrastive term on uniformly drawn commands (0 turns it off).
     contrastive: float = 1.0
-    quiet: bool = False
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -192,7 +183,7 @@ class CfamTrainer:
 
 
 def train_cfam(
-    paths: list[Path], out: Path, options: CfamTrainOptions, **drive_options: Any
+    paths: list[Path], out: Path, options: CfamTrainOptions, drive: DriveOptions | None = None
 ) -> dict[str, Any]:
     """Train on nominal drives, calibrate on their held-back part, write the model file.
 
@@ -205,20 +196,9 @@ def train_cfam(
         raise UsageError("the steering grid needs at least 2 candidates")
     config = CfamConfig.preset(options.preset)
     size = (config.image_size, config.image_size)
-    frames = load_frames(paths, size, options.held_back_fraction, **drive_options)
+    frames = load_frames(paths, size, options.held_back_fraction, drive)
     trainer = CfamTrainer(frames, options)
-    resume, expected = resume_path(out), fingerprint(frames, options)
-    state = load_resume(out, expected, trainer.device)
-    if state is not None:
-        trainer.restore(state)
-    with TrainingProgress(
-        "cfam", options.epochs, trainer.batches_per_epoch(), options.quiet
-    ) as bar:
-        while trainer.epoch < options.epochs:
-            summary = trainer.run_epoch(bar)
-            bar.epoch(trainer.epoch, summary)
-            torch.save({**trainer.state(), "fingerprint": expected}, resume)
-    trainer.use_best()
+    run_epochs(trainer, "cfam", options.epochs, out, frames, options)
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
     step = float(grid_values[1] - grid_values[0])  # a curve's resolution: no threshold under it
@@ -249,6 +229,5 @@ def train_cfam(
             "held_back_frames": int(trainer.val_index.size),
         },
     )
-    save_model(out, "cfam", payload)
-    resume.unlink(missing_ok=True)
+    finish(out, "cfam", payload)
     return payload

@@ -11,7 +11,7 @@ import numpy.typing as npt
 import torch
 
 from anomon_forensics import __version__
-from anomon_forensics.detect import calibrate_monitor, legacy_fields
+from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields
 from anomon_forensics.models.steering import SteeringScale
 
 from .data import FrameSet

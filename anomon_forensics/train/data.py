@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -10,8 +9,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from anomon_forensics.drive import open_drive
+from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
+from anomon_forensics.hashing import path_sha256
 
 
 @dataclass
@@ -37,24 +37,11 @@ class FrameSet:
         return int(self.steering.size)
 
 
-def path_sha256(path: Path) -> str:
-    """SHA-256 of a log file, or of a bag folder's files in name order."""
-    digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for file in files:
-        if path.is_dir():
-            digest.update(file.relative_to(path).as_posix().encode())
-        with file.open("rb") as stream:
-            for block in iter(lambda: stream.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
-
-
 def load_frames(
     paths: list[Path],
     size: tuple[int, int],
     held_back_fraction: float = 0.2,
-    **options: Any,
+    drive: DriveOptions | None = None,
 ) -> FrameSet:
     """Decode every aligned frame of ``paths`` at ``size = (width, height)``.
 
@@ -80,11 +67,11 @@ def load_frames(
     intervals = []
     logs = []
     for index, path in enumerate(paths):
-        with open_drive(path, **options) as drive:
-            plan = drive.plan
+        with open_drive(path, drive) as opened:
+            plan = opened.plan
             images = np.empty((len(plan), size[1], size[0], 3), dtype=np.uint8)
             decoded = np.zeros(len(plan), dtype=bool)
-            for batch in drive.batches(size=size, batch_size=128):
+            for batch in opened.batches(size=size, batch_size=128):
                 images[batch.index] = batch.images
                 decoded[batch.index] = True
             keep = decoded & np.isfinite(plan.steering)

@@ -28,45 +28,37 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
-from anomon_forensics.scoring.dssim import DssimScorer, frames_to_tensor
+from anomon_forensics.scoring.dssim import DssimScorer
 from anomon_forensics.scoring.energy import score_curves
+from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.scoring.ssim import dssim, ssim
 
 from .common import (
-    fingerprint,
     held_back_detection,
     keep_if_best,
-    load_resume,
     model_payload,
     restore_best,
-    resume_path,
 )
 from .data import FrameSet, load_frames
+from .loop import TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
 
-HISTORY = 4
 #: The time one SFAM step spans when the stride is left to the trainer (``stride=0``): the
 #: shipped 20 Hz recipe's 4 frames.
 STEP_S = 0.2
 
 
 @dataclass(frozen=True)
-class SfamTrainOptions:
+class SfamTrainOptions(TrainOptions):
     preset: str = "fast"
     epochs: int = 6
     adversarial_epochs: int = 1
     batch_size: int = 16
-    lr: float = 1e-3
-    seed: int = 0
-    device: str = "cpu"
-    held_back_fraction: float = 0.2
-    false_alarms_per_hour: float = 1.0
-    window: int = 10
     grid_size: int = 15
     #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
     stride: int = 1
@@ -81,13 +73,12 @@ class SfamTrainOptions:
     #: Share of training sequences whose past commands are replaced by random ones (with the
     #: recorded ones, the ranking is won by agreeing with the past commands).
     history_noise: float = 1.0
-    quiet: bool = False
 
 
-def sequence_ends(frames: FrameSet, stride: int = 1) -> npt.NDArray[np.int64]:
+def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.NDArray[np.int64]:
     """Indices ``t`` whose window ``t - 3 s .. t + s`` (``s`` = stride) lies in one drive, with
     no gap inside and a command at every frame."""
-    offsets = np.arange(-HISTORY + 1, 2) * stride  # t-3s .. t+s
+    offsets = np.arange(-history + 1, 2) * stride  # t-3s .. t+s
     candidates = np.arange(-offsets[0], len(frames) - offsets[-1])
     window = candidates[:, None] + offsets[None, :]
     same_log = (frames.log_index[window] == frames.log_index[candidates][:, None]).all(axis=1)
@@ -109,9 +100,9 @@ class SfamTrainer:
         self.opt = torch.optim.Adam(self.model.parameters(), lr=options.lr)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=2e-4, betas=(0.5, 0.999))
         self.scale = SteeringScale.fit(frames.steering[~frames.held_back])
-        ends = sequence_ends(frames, options.stride)
+        ends = sequence_ends(frames, options.stride, self.config.history)
         self.train_ends = ends[~frames.held_back[ends + options.stride]]
-        self.val_ends = ends[frames.held_back[ends - (HISTORY - 1) * options.stride]]
+        self.val_ends = ends[frames.held_back[ends - (self.config.history - 1) * options.stride]]
         if self.train_ends.size < 4 or self.val_ends.size < 2:
             raise UsageError("too few 5-frame sequences without gaps to train SFAM on")
         self.epoch = 0
@@ -121,12 +112,17 @@ class SfamTrainer:
     def batch(self, ends: npt.NDArray[np.int64]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``frames (B, 4, 3, H, W)``, ``actions (B, 5)`` normalised, next and last frame."""
         s = self.options.stride
-        offsets = np.arange(-HISTORY + 1, 2) * s
+        offsets = np.arange(-self.config.history + 1, 2) * s
         window = ends[:, None] + offsets[None, :]
-        images = frames_to_tensor(self.frames.images[window], self.device)  # (B, 5, 3, H, W)
+        images = images_to_tensor(self.frames.images[window], self.device)  # (B, 5, 3, H, W)
         steering = torch.from_numpy(self.frames.steering[window]).float()
         actions = self.scale.normalise(steering).to(self.device)
-        return images[:, :HISTORY], actions, images[:, HISTORY], images[:, HISTORY - 1]
+        return (
+            images[:, : self.config.history],
+            actions,
+            images[:, self.config.history],
+            images[:, self.config.history - 1],
+        )
 
     def uniform(self, *shape: int) -> Tensor:
         """Normalised commands drawn uniformly over [-1, 1]."""
@@ -140,17 +136,19 @@ class SfamTrainer:
         batch = actions.shape[0]
         replace = torch.rand(batch, generator=self.rng) < self.options.history_noise
         past = torch.where(
-            replace[:, None].to(self.device), self.uniform(batch, HISTORY), actions[:, :HISTORY]
+            replace[:, None].to(self.device),
+            self.uniform(batch, self.config.history),
+            actions[:, : self.config.history],
         )
-        return torch.cat([past, actions[:, HISTORY:]], dim=1)
+        return torch.cat([past, actions[:, self.config.history :]], dim=1)
 
     def prediction_loss(
         self, frames: Tensor, actions: Tensor, target: Tensor, last: Tensor
     ) -> tuple[Tensor, Tensor, dict[str, float]]:
         """The stage-1 loss (and the ranking hinge), the prediction ``(B, 3, H, W)``, parts."""
         actions = self.noisy_history(actions)
-        state, errors = self.model.observe(frames, actions[:, :HISTORY])
-        r, _ = self.model.top_down(state, actions[:, HISTORY])
+        state, errors = self.model.observe(frames, actions[:, : self.config.history])
+        r, _ = self.model.top_down(state, actions[:, self.config.history])
         prediction = self.model.predict_frame(r[0])
         match = ssim(prediction, target)
         loss = 0.1 * mean_error(errors) - match + self.options.copy_penalty * ssim(prediction, last)
@@ -159,7 +157,7 @@ class SfamTrainer:
             wrong = self.uniform(actions.shape[0])
             r_wrong, _ = self.model.top_down(state, wrong)
             wrong_match = ssim(self.model.predict_frame(r_wrong[0]), target)
-            margin = self.options.ranking_margin * (wrong - actions[:, HISTORY]).abs()
+            margin = self.options.ranking_margin * (wrong - actions[:, self.config.history]).abs()
             hinge = torch.relu(margin - (match - wrong_match))
             loss = loss + self.options.ranking * hinge
             parts["rank"] = float(hinge.detach().mean())
@@ -179,7 +177,7 @@ class SfamTrainer:
 
     def stage2_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
         frames, actions, target, last = self.batch(ends)
-        labels = self.classes(actions[:, HISTORY])
+        labels = self.classes(actions[:, self.config.history])
         fake_class = torch.full_like(labels, self.options.grid_size)
         loss_pred, prediction, parts = self.prediction_loss(frames, actions, target, last)
         # The critic: real next frames into their steering class, predictions into "fake".
@@ -206,7 +204,9 @@ class SfamTrainer:
         self.opt.step()
         return {"loss": float(loss_pred.detach()), "critic": float(loss_critic.detach()), **parts}
 
-    def run_epoch(self, progress: TrainingProgress, adversarial: bool) -> dict[str, float]:
+    def run_epoch(self, progress: TrainingProgress) -> dict[str, float]:
+        """One epoch of stage 1, or of stage 2 once the stage-1 epochs are done."""
+        adversarial = self.epoch >= self.options.epochs
         self.model.train()
         self.critic.train()
         order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train_ends)
@@ -255,7 +255,9 @@ class SfamTrainer:
         for start in range(0, ends.size, 32):
             chunk = ends[start : start + 32]
             frames, actions, target, last = self.batch(chunk)
-            curves.append(scorer.curves(frames, actions[:, :HISTORY], target).cpu().numpy())
+            curves.append(
+                scorer.curves(frames, actions[:, : self.config.history], target).cpu().numpy()
+            )
             copy.append(dssim(last, target).cpu().numpy())
             prediction, _ = self.model(frames, actions)
             recorded_dssim.append(dssim(prediction, target).cpu().numpy())
@@ -307,7 +309,7 @@ class SfamTrainer:
 
 
 def train_sfam(
-    paths: list[Path], out: Path, options: SfamTrainOptions, **drive_options: Any
+    paths: list[Path], out: Path, options: SfamTrainOptions, drive: DriveOptions | None = None
 ) -> dict[str, Any]:
     """Both stages on nominal drives, calibration on their held-back part, the model file."""
     if options.epochs < 1 or options.adversarial_epochs < 0:
@@ -315,23 +317,12 @@ def train_sfam(
     if options.stride < 0:
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
     config = SfamConfig.preset(options.preset)
-    frames = load_frames(
-        paths, (config.width, config.height), options.held_back_fraction, **drive_options
-    )
+    frames = load_frames(paths, (config.width, config.height), options.held_back_fraction, drive)
     if options.stride == 0:  # one step of about STEP_S, whatever the camera's rate
         options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
     trainer = SfamTrainer(frames, options)
-    resume, expected = resume_path(out), fingerprint(frames, options)
-    state = load_resume(out, expected, trainer.device)
-    if state is not None:
-        trainer.restore(state)
     total = options.epochs + options.adversarial_epochs
-    with TrainingProgress("sfam", total, trainer.batches_per_epoch(), options.quiet) as bar:
-        while trainer.epoch < total:
-            summary = trainer.run_epoch(bar, adversarial=trainer.epoch >= options.epochs)
-            bar.epoch(trainer.epoch, summary)
-            torch.save({**trainer.state(), "fingerprint": expected}, resume)
-    trainer.use_best()
+    run_epochs(trainer, "sfam", total, out, frames, options)
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     step = float(held["grid"][1] - held["grid"][0])  # a curve's resolution: no threshold under it
@@ -372,6 +363,5 @@ def train_sfam(
             ),
         },
     )
-    save_model(out, "sfam", payload)
-    resume.unlink(missing_ok=True)
+    finish(out, "sfam", payload)
     return payload

@@ -1,0 +1,66 @@
+"""One registry of monitors, from a model file's ``kind`` to the class that scores with it:
+used by ``analyze``, ``calibrate`` and ``evaluate`` alike.
+
+Every monitor holds its model ``record`` (whose ``detection`` section holds its calibrated
+triggers, read by :func:`trigger`), its ``frame_interval_ns`` and a ``name``. CFAM and SFAM
+score batches of frames in ``analyze``'s one pass (``scoring/drive_pass.py``); the baselines
+score a whole drive with ``score_drive``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+from .baselines.motion import MotionMonitor
+from .baselines.regressor import RegressorMonitor
+from .detection.calibrate import stored_rule
+from .detection.triggers import TriggerRule
+from .errors import UsageError
+from .models.checkpoint import load_model
+from .scoring.dssim import SfamMonitor
+from .scoring.energy import CfamMonitor
+
+
+class Monitor(Protocol):
+    name: str
+    record: dict[str, Any]
+    frame_interval_ns: int
+
+
+#: Kind -> the class built from a model record of that kind (with the device to run on).
+REGISTRY: dict[str, Any] = {
+    "cfam": CfamMonitor,
+    "sfam": SfamMonitor,
+    "regressor": RegressorMonitor,
+    "motion": MotionMonitor,
+}
+#: The kinds ``analyze`` scores in its pass over the frames; the others are baselines.
+ANALYSED = ("cfam", "sfam")
+BASELINES = ("regressor", "motion")
+
+
+def from_record(record: dict[str, Any], device: str = "cpu") -> Any:
+    """The monitor of ``record``'s kind."""
+    cls = REGISTRY[str(record["kind"])]
+    return cls(record, device) if record["kind"] in ANALYSED else cls(record)
+
+
+def load_monitor(
+    path: Path, kinds: str | tuple[str, ...] = tuple(REGISTRY), device: str = "cpu"
+) -> Any:
+    """Read the model file at ``path`` (refusing any kind but ``kinds``) and build its monitor."""
+    return from_record(load_model(path, kinds), device)
+
+
+def trigger(
+    monitor: Monitor, channel: str = "deviation", rule: str | None = None
+) -> TriggerRule | None:
+    """The monitor's calibrated trigger of ``channel`` under ``rule`` (its default when None)."""
+    return stored_rule(monitor.record, channel, rule)
+
+
+def require_a_monitor(*given: object) -> None:
+    """Refuse a command that was given neither CFAM nor SFAM."""
+    if all(g is None for g in given):
+        raise UsageError("give at least one monitor: --cfam MODEL and/or --sfam MODEL")

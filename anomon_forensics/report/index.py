@@ -1,0 +1,25 @@
+"""The index page of a folder of reports: one row per drive, linking to its report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from anomon_forensics.folders import atomic_file
+
+from .render import template
+
+
+def write_index(out: Path, names: list[str], summaries: list[dict[str, Any]]) -> None:
+    """Write ``out/index.html`` listing the reports ``out/<name>/`` with their verdicts."""
+    rows = [
+        {
+            "name": name,
+            "verdict": summary["verdict"],
+            "incidents": len(summary["incidents"]),
+            "duration_s": summary["input"]["duration_s"],
+        }
+        for name, summary in zip(names, summaries, strict=True)
+    ]
+    with atomic_file(out / "index.html") as tmp:
+        tmp.write_text(template("index.html.j2").render(rows=rows))

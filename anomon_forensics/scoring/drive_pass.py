@@ -1,0 +1,156 @@
+"""The scoring pass: every planned frame of an open drive through the monitors, in batches.
+
+One streaming pass decodes the planned frames in batches at the sizes the monitors need.
+CFAM scores each frame; SFAM scores the transition into each frame ``t + s`` from the window
+``x_{t-3s..t}`` (a small carry-over buffer spans batch boundaries), so its scores sit on the
+frame it validates. Only per-frame scalars and the curves (frames x N floats) are kept.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from anomon_forensics.drive import Drive, FramePlan
+
+from .dssim import SfamMonitor
+from .energy import CfamMonitor
+
+
+@dataclass
+class MonitorScores:
+    """One monitor over one drive: ``curves (F, N)`` over ``grid (N,)``, the best candidate
+    and the deviation of the recorded command from it, ``(F,)`` each (NaN: not scored), and
+    the model record they came from."""
+
+    name: str
+    grid: npt.NDArray[np.float64]
+    curves: npt.NDArray[np.float32]
+    best: npt.NDArray[np.float64]
+    deviation: npt.NDArray[np.float64]
+    model: dict[str, Any]
+
+    @property
+    def scored(self) -> npt.NDArray[np.bool_]:
+        return np.isfinite(self.deviation)
+
+
+def frame_interval(cfam: CfamMonitor | None, sfam: SfamMonitor | None) -> int:
+    """The finest frame interval the monitors were trained at: the log is read at it."""
+    return min(m.frame_interval_ns for m in (cfam, sfam) if m is not None)
+
+
+def sfam_stride(cfam: CfamMonitor | None, sfam: SfamMonitor) -> int:
+    """How many frames of the read log one SFAM step spans."""
+    return max(1, round(sfam.frame_interval_ns / frame_interval(cfam, sfam)))
+
+
+def _empty(name: str, frames: int, monitor: CfamMonitor | SfamMonitor) -> MonitorScores:
+    grid = monitor.grid
+    return MonitorScores(
+        name=name,
+        grid=grid,
+        curves=np.full((frames, grid.size), np.nan, dtype=np.float32),
+        best=np.full(frames, np.nan),
+        deviation=np.full(frames, np.nan),
+        model=monitor.record,
+    )
+
+
+def score_drive(
+    drive: Drive,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    batch_size: int = 64,
+    on_batch: Callable[[int, int], None] | None = None,
+    timings: dict[str, float] | None = None,
+) -> dict[str, MonitorScores]:
+    """Score every frame of ``drive.plan`` with the monitors given. ``on_batch(done, total)``
+    reports progress; ``timings`` gains the seconds spent per stage (decode, cfam, sfam)."""
+    timings = {} if timings is None else timings
+    for stage in ("decode", "cfam", "sfam"):
+        timings.setdefault(stage, 0.0)
+    plan = drive.plan
+    frames = len(plan)
+    results: dict[str, MonitorScores] = {}
+    if cfam is not None:
+        results["cfam"] = _empty("cfam", frames, cfam)
+    if sfam is not None:
+        results["sfam"] = _empty("sfam", frames, sfam)
+    sizes = [m.image_size for m in (cfam, sfam) if m is not None]
+    # SFAM may be trained at a multiple of the frame interval: its windows then step by it.
+    stride = sfam_stride(cfam, sfam) if sfam is not None else 1
+    history = sfam.config.history if sfam is not None else 0
+    carry = (history + 1) * stride
+    carry_index = np.zeros(0, dtype=np.int64)
+    carry_images = np.zeros((0, 1, 1, 3), dtype=np.uint8)
+    done = 0
+    clock = time.perf_counter()
+    for batch in drive.batches(size=sizes[0], batch_size=batch_size, also=sizes[1:]):
+        timings["decode"] += time.perf_counter() - clock
+        clock = time.perf_counter()
+        if cfam is not None:
+            energy, scores = cfam.score(batch.images, batch.steering)
+            result = results["cfam"]
+            result.curves[batch.index] = energy
+            result.best[batch.index] = scores.best
+            result.deviation[batch.index] = np.where(
+                np.isfinite(batch.steering), scores.deviation, np.nan
+            )
+            timings["cfam"] += time.perf_counter() - clock
+            clock = time.perf_counter()
+        if sfam is not None:
+            images = batch.extra.get(sfam.image_size, batch.images)
+            if carry_images.shape[1:] != images.shape[1:]:
+                carry_images = np.zeros((0, *images.shape[1:]), dtype=np.uint8)
+            index = np.concatenate([carry_index, batch.index])
+            stack = np.concatenate([carry_images, images])
+            _score_sfam(sfam, plan, index, stack, results["sfam"], stride)
+            carry_index, carry_images = index[-carry:], stack[-carry:]
+            timings["sfam"] += time.perf_counter() - clock
+        done += batch.index.size
+        if on_batch is not None:
+            on_batch(done, frames)
+        clock = time.perf_counter()
+    return results
+
+
+def _score_sfam(
+    sfam: SfamMonitor,
+    plan: FramePlan,
+    index: npt.NDArray[np.int64],
+    images: npt.NDArray[np.uint8],
+    result: MonitorScores,
+    stride: int = 1,
+) -> None:
+    """Score every transition ``t -> t+s`` (``s`` = stride) whose frames
+    ``t-3s, .., t, t+s`` are all in ``images``; the score belongs to frame ``t+s``."""
+    history = sfam.config.history
+    offsets = np.arange(-history + 1, 2) * stride
+    if index.size <= offsets[-1] - offsets[0]:
+        return
+    ends = np.arange(-offsets[0], index.size - offsets[-1])  # positions of t
+    window = ends[:, None] + offsets[None, :]  # (W, history + 1) positions
+    frame_ids = index[window]
+    consecutive = (frame_ids[:, -1] - frame_ids[:, 0]) == offsets[-1] - offsets[0]
+    spans = frame_ids[:, :1] + np.arange(1, offsets[-1] - offsets[0] + 1)[None, :]
+    no_gap = ~plan.after_gap[np.clip(spans, 0, len(plan) - 1)].any(axis=1)
+    steering = plan.steering[frame_ids]
+    finite = np.isfinite(steering).all(axis=1)
+    target_ids = frame_ids[:, -1]
+    fresh = np.isnan(result.deviation[target_ids])  # not scored in an earlier batch
+    valid = consecutive & no_gap & finite & fresh
+    if not valid.any():
+        return
+    window, steering, target_ids = window[valid], steering[valid], target_ids[valid]
+    curves, scores = sfam.score(
+        images[window[:, :history]], steering[:, :history], images[window[:, -1]], steering[:, -1]
+    )
+    result.curves[target_ids] = curves
+    result.best[target_ids] = scores.best  # type: ignore[attr-defined]
+    result.deviation[target_ids] = scores.deviation  # type: ignore[attr-defined]

@@ -1,0 +1,84 @@
+"""The training skeleton every monitor and baseline plugs its epoch into: resume from the
+last finished epoch, run the epochs with a progress bar, keep the best epoch, write the
+model file atomically and remove the resume file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+
+from anomon_forensics.models.checkpoint import save_model
+
+from .common import fingerprint, load_resume, resume_path
+from .data import FrameSet
+from .progress import TrainingProgress
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """What every training run takes; each trainer's options add their own fields."""
+
+    epochs: int = 5
+    batch_size: int = 64
+    lr: float = 1e-3
+    seed: int = 0
+    device: str = "cpu"
+    #: The last share of each drive (by time) held back for validation and calibration.
+    held_back_fraction: float = 0.2
+    false_alarms_per_hour: float = 1.0
+    #: ``n`` of the k-of-n rule calibrated beside CUSUM.
+    window: int = 10
+    quiet: bool = False
+
+
+class EpochTrainer(Protocol):
+    """One training run's networks, optimisers and data."""
+
+    epoch: int
+
+    def batches_per_epoch(self) -> int: ...
+
+    def run_epoch(self, progress: TrainingProgress) -> dict[str, float]:
+        """Train one epoch, validate on the held-back frames, note the best epoch; returns
+        the epoch's summary (losses and validation figures)."""
+        ...
+
+    def state(self) -> dict[str, Any]: ...
+
+    def restore(self, state: dict[str, Any]) -> None: ...
+
+    def use_best(self) -> None:
+        """Load the weights of the best epoch."""
+        ...
+
+
+def run_epochs(
+    trainer: EpochTrainer,
+    name: str,
+    epochs: int,
+    out: Path,
+    frames: FrameSet,
+    options: TrainOptions,
+) -> None:
+    """Train ``trainer`` up to ``epochs``, resuming from ``OUT.resume.pt`` when it belongs
+    to the same logs and options, saving it after every epoch; then keep the best epoch."""
+    device = torch.device(options.device)
+    resume, expected = resume_path(out), fingerprint(frames, options)
+    state = load_resume(out, expected, device)
+    if state is not None:
+        trainer.restore(state)
+    with TrainingProgress(name, epochs, trainer.batches_per_epoch(), options.quiet) as bar:
+        while trainer.epoch < epochs:
+            summary = trainer.run_epoch(bar)
+            bar.epoch(trainer.epoch, summary)
+            torch.save({**trainer.state(), "fingerprint": expected}, resume)
+    trainer.use_best()
+
+
+def finish(out: Path, kind: str, payload: dict[str, Any]) -> None:
+    """Write the model file atomically and remove the run's resume file."""
+    save_model(out, kind, payload)
+    resume_path(out).unlink(missing_ok=True)

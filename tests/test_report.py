@@ -1,0 +1,91 @@
+"""The report writer is a sink: given an analysis with its evidence, it writes the folder
+without reading the log again."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from make_golden import GOLDEN
+
+from anomon_forensics.analysis import Analysis, AnalyzeOptions
+from anomon_forensics.pipeline import analyze_drive
+from anomon_forensics.report.render import write_report
+from anomon_forensics.scoring.dssim import SfamMonitor
+from anomon_forensics.scoring.energy import CfamMonitor
+
+SOURCE = {"format": "MCAP", "size_bytes": 123, "sha256": "ab" * 32}
+MODELS = {
+    "cfam": {"path": "models/cfam.pt", "sha256": "cd" * 32},
+    "sfam": {"path": "models/sfam.pt", "sha256": "ef" * 32},
+}
+
+
+@pytest.fixture(scope="module")
+def analysis(tmp_path_factory: pytest.TempPathFactory) -> Analysis:
+    """The golden drive analysed with its evidence, then the log moved out of reach."""
+    folder = tmp_path_factory.mktemp("report")
+    log = folder / "drive.mcap"
+    shutil.copy(GOLDEN / "drive.mcap", log)
+    cfam = CfamMonitor.load(GOLDEN / "cfam.pt")
+    sfam = SfamMonitor.load(GOLDEN / "sfam.pt")
+    result = analyze_drive(log, cfam, sfam, AnalyzeOptions(), evidence=True)
+    log.unlink()
+    return result
+
+
+def test_the_report_is_written_from_the_analysis_alone(analysis: Analysis, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    summary = write_report(analysis, out, SOURCE, MODELS, "anomon-forensics analyze x")
+    assert sorted(p.name for p in out.iterdir()) == [
+        "curves.npz",
+        "figures",
+        "frames.csv",
+        "index.html",
+        "summary.json",
+    ]
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk == summary
+    assert summary["input"]["sha256"] == SOURCE["sha256"]
+    assert summary["input"]["format"] == "MCAP"
+    assert summary["models"]["sfam"]["path"] == "models/sfam.pt"
+    assert summary["verdict"] == ("incident" if analysis.incidents else "pass")
+    assert len(summary["incidents"]) == len(analysis.incidents) > 0
+    frames = pd.read_csv(out / "frames.csv")
+    assert len(frames) == len(analysis.plan)
+    np.testing.assert_allclose(
+        frames["cfam_deviation"], analysis.monitors["cfam"].deviation, rtol=1e-5, atol=1e-6
+    )
+    curves = np.load(out / "curves.npz")
+    np.testing.assert_array_equal(curves["sfam_dssim"], analysis.monitors["sfam"].curves)
+    figures = {p.name for p in (out / "figures").iterdir()}
+    assert "timeline.png" in figures
+    for incident in analysis.incidents:
+        evidence = analysis.evidence[incident.id]
+        assert evidence.positions
+        assert all(incident.start_index <= p <= incident.end_index for p in evidence.positions)
+        for kind in ("frames", "cfam", "sfam"):
+            assert f"incident_{incident.id}_{kind}.png" in figures
+        if evidence.predicted_at:
+            assert f"incident_{incident.id}_prediction.png" in figures
+            assert evidence.predicted[0].shape == evidence.real[0].shape
+    html = (out / "index.html").read_text()
+    assert "figures/timeline.png" in html
+    assert f"sha256 {SOURCE['sha256']}" in html
+    assert "models/cfam.pt" in html
+
+
+def test_without_evidence_the_report_has_no_incident_figures(tmp_path: Path) -> None:
+    cfam = CfamMonitor.load(GOLDEN / "cfam.pt")
+    analysis = analyze_drive(GOLDEN / "drive.mcap", cfam, None, AnalyzeOptions())
+    assert analysis.incidents
+    assert not analysis.evidence
+    out = tmp_path / "out"
+    summary = write_report(analysis, out, SOURCE, {"cfam": MODELS["cfam"]}, "x")
+    assert [p.name for p in (out / "figures").iterdir()] == ["timeline.png"]
+    assert summary["verdict"] == "incident"
+    assert "incident_1_frames.png" not in (out / "index.html").read_text()
