@@ -642,8 +642,7 @@ def evaluate_command(
     and false alarms per hour, per monitor and scenario, next to the baselines."""
     from .analysis import AnalyzeOptions
     from .evaluation import evaluate_drives, write_evaluation
-    from .evaluation.run import Baseline
-    from .monitors import load_monitor, require_a_monitor
+    from .monitors import Baseline, load_monitor, require_a_monitor
 
     with _user_errors():
         _check_device(device)

@@ -12,10 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+import numpy.typing as npt
+
 from .baselines.motion import MotionMonitor
 from .baselines.regressor import RegressorMonitor
 from .detection.calibrate import stored_rule
 from .detection.triggers import TriggerRule
+from .drive import DriveOptions
 from .errors import UsageError
 from .models.checkpoint import load_model
 from .scoring.dssim import SfamMonitor
@@ -26,6 +30,16 @@ class Monitor(Protocol):
     name: str
     record: dict[str, Any]
     frame_interval_ns: int
+
+
+class Baseline(Monitor, Protocol):
+    """A monitor that scores a whole drive itself (``evaluate``'s rivals)."""
+
+    def score_drive(
+        self, path: Path, drive: DriveOptions | None = None
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """The drive's frame stamps ``(F,)`` and the score of each."""
+        ...
 
 
 #: Kind -> the class built from a model record of that kind (with the device to run on).

@@ -11,33 +11,21 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from anomon_forensics.analysis import Analysis, AnalyzeOptions
-from anomon_forensics.detection.calibrate import stored_rule
 from anomon_forensics.detection.channels import Channel, paper_rule_channels
 from anomon_forensics.detection.triggers import TriggerRule
-from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
+from anomon_forensics.monitors import Baseline, trigger
 from anomon_forensics.pipeline import analyze_drive
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.scoring.energy import CfamMonitor
 
 from .labels import labels_path, read_labels
-
-
-class Baseline(Protocol):
-    name: str
-    record: dict[str, Any]
-    frame_interval_ns: int
-
-    def score_drive(
-        self, path: Path, drive: DriveOptions | None = None
-    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]: ...
-
 
 #: Besides each channel's own rule, ``evaluate`` scores the paper's rule under this name.
 KOFN_SUFFIX = " (k-of-n)"
@@ -176,7 +164,7 @@ def evaluate_drives(
         drive.scores.update(channel_scores(analysis))
         for baseline in baselines:
             at, values = baseline.score_drive(log, options.drive)
-            rule = stored_rule(baseline.record, "deviation", options.detection.trigger)
+            rule = trigger(baseline, "deviation", options.detection.trigger)
             assert rule is not None  # every model file has a deviation rule
             rule = rule.at_interval(analysis.frame_interval_ns)
             drive.scores[baseline.name] = ChannelScores.of(_on_frames(stamps, at, values), rule)
