@@ -8,7 +8,7 @@ regressed on the command at ``t`` by least squares over nominal drives; the resi
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,12 +16,13 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from anomon_forensics import __version__
-from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
 from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import load_model, save_model
+from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.train.common import common_fields
 from anomon_forensics.train.data import load_frames
+from anomon_forensics.train.loop import finish
 
 #: Rows of the frame (as shares of its height) that phase correlation looks at.
 BAND = (0.2, 0.65)
@@ -86,20 +87,18 @@ def train_motion(
         options.false_alarms_per_hour,
         window=options.window,
     )
-    payload = {
-        "tool_version": __version__,
-        "slope": float(slope),
-        "intercept": float(intercept),
-        "stride": options.stride,
-        "band": list(BAND),
-        "image_size": list(SIZE),
-        "frame_interval_ns": frames.frame_interval_ns,
-        "steering": {"field": frames.logs[0]["steering_field"]},
-        **legacy_fields(detection),
-        "detection": detection,
-        "provenance": {"logs": frames.logs, "options": asdict(options)},
-    }
-    save_model(out, "motion", payload)
+    payload = common_fields(
+        frames,
+        detection,
+        options,
+        image_size=list(SIZE),
+        frame_interval_ns=frames.frame_interval_ns,
+        steering={},
+    )
+    payload.update(
+        slope=float(slope), intercept=float(intercept), stride=options.stride, band=list(BAND)
+    )
+    finish(out, "motion", payload)
     return payload
 
 

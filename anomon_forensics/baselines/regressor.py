@@ -6,7 +6,7 @@ its residual ``|u - f(x)|`` is the anomaly score, calibrated and triggered like 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,15 +16,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from anomon_forensics import __version__
-from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
 from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.train.cfam import augment
-from anomon_forensics.train.common import keep_if_best, restore_best
+from anomon_forensics.train.common import common_fields, keep_if_best, restore_best
 from anomon_forensics.train.data import FrameSet, load_frames
 from anomon_forensics.train.loop import TrainOptions, finish, run_epochs
 from anomon_forensics.train.progress import TrainingProgress
@@ -154,20 +153,16 @@ def train_regressor(
         options.false_alarms_per_hour,
         window=options.window,
     )
-    payload = {
-        "tool_version": __version__,
-        "state_dict": model.state_dict(),
-        "steering": {
-            "low": scale.low,
-            "high": scale.high,
-            "field": frames.logs[0]["steering_field"],
-        },
-        "image_size": [SIZE, SIZE],
-        "frame_interval_ns": frames.frame_interval_ns,
-        **legacy_fields(detection),
-        "detection": detection,
-        "provenance": {"logs": frames.logs, "options": asdict(options), "history": history},
-    }
+    payload = common_fields(
+        frames,
+        detection,
+        options,
+        image_size=[SIZE, SIZE],
+        frame_interval_ns=frames.frame_interval_ns,
+        steering={"low": scale.low, "high": scale.high},
+    )
+    payload["state_dict"] = model.state_dict()
+    payload["provenance"]["history"] = history
     finish(out, "regressor", payload)
     return payload
 

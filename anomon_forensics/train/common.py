@@ -52,6 +52,28 @@ def restore_best(best: dict[str, Any] | None, module: torch.nn.Module) -> None:
         module.load_state_dict(best["weights"])
 
 
+def common_fields(
+    frames: FrameSet,
+    detection: dict[str, Any],
+    options: Any,
+    *,
+    image_size: list[int],
+    frame_interval_ns: int,
+    steering: dict[str, Any],
+) -> dict[str, Any]:
+    """The model-file fields (DESIGN.md section 4) every trained kind writes: the monitors'
+    and the baselines' alike. ``steering``: the range fields, beside the field path."""
+    return {
+        "tool_version": __version__,
+        "steering": {**steering, "field": frames.logs[0]["steering_field"]},
+        "image_size": image_size,
+        "frame_interval_ns": frame_interval_ns,
+        **legacy_fields(detection),
+        "detection": detection,
+        "provenance": {"logs": frames.logs, "options": asdict(options)},
+    }
+
+
 def model_payload(
     *,
     config: dict[str, Any],
@@ -67,21 +89,21 @@ def model_payload(
     history: list[dict[str, float]],
     **extra: Any,
 ) -> dict[str, Any]:
-    """The fields of the model-file contract (DESIGN.md section 4) common to both monitors."""
+    """The model file of a monitor (CFAM or SFAM): :func:`common_fields`, its network and
+    its training history."""
+    steering = {"low": scale.low, "high": scale.high, "grid_size": grid_size}
+    fields = common_fields(
+        frames,
+        detection,
+        options,
+        image_size=image_size,
+        frame_interval_ns=frame_interval_ns,
+        steering=steering,
+    )
     return {
-        "tool_version": __version__,
+        **fields,
         "config": config,
         "state_dict": state_dict,
-        "steering": {
-            "low": scale.low,
-            "high": scale.high,
-            "grid_size": grid_size,
-            "field": frames.logs[0]["steering_field"],
-        },
-        "image_size": image_size,
-        "frame_interval_ns": frame_interval_ns,
-        **legacy_fields(detection),
-        "detection": detection,
         "provenance": {
             "logs": frames.logs,
             "epochs": epochs,
