@@ -37,7 +37,8 @@ class Analysis:
     resampled_to_ns: int | None = None
     #: Frames of the read log one SFAM step spans.
     sfam_stride: int = 1
-    #: Seconds spent per stage: decode (reading and decoding frames), cfam, sfam.
+    #: Seconds spent per stage: decode (reading and decoding frames), cfam, sfam, and
+    #: evidence where it was gathered.
     timings: dict[str, float] = field(default_factory=dict)
     #: The figures' frames and predictions, by incident id.
     evidence: dict[int, IncidentEvidence] = field(default_factory=dict)

@@ -97,7 +97,9 @@ def analyze_drive(
         analysis.sensor = sensor_channel(scores, detection, interval, stride)
         analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)
         if evidence:
+            started = time.perf_counter()
             analysis.evidence = gather_evidence(drive, analysis.incidents, sfam, stride)
+            timings["evidence"] = time.perf_counter() - started
     return analysis
 
 

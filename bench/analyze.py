@@ -20,7 +20,8 @@ import numpy as np
 from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.drive import open_drive
-from anomon_forensics.pipeline import analyze_drive
+from anomon_forensics.hashing import path_sha256
+from anomon_forensics.pipeline import analyze_drive, describe_source
 from anomon_forensics.report.render import write_report
 from anomon_forensics.scoring.drive_pass import sfam_stride
 from anomon_forensics.scoring.dssim import SfamMonitor
@@ -47,16 +48,21 @@ def main() -> None:
     cfam, sfam = CfamMonitor.load(args.cfam), SfamMonitor.load(args.sfam)
 
     start = time.perf_counter()
-    analysis = analyze_drive(log, cfam, sfam, AnalyzeOptions())
-    scored = time.perf_counter() - start
+    analysis = analyze_drive(log, cfam, sfam, AnalyzeOptions(), evidence=True)
+    analysed = time.perf_counter() - start
+    # Scoring: the whole analysis but the incidents' evidence (which the report shows).
+    gathered = analysis.timings.get("evidence", 0.0)
+    scored = analysed - gathered
+    models = {
+        name: {"path": str(path), "sha256": path_sha256(path)}
+        for name, path in (("cfam", args.cfam), ("sfam", args.sfam))
+    }
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        write_report(
-            analysis, Path(tmp) / "report", {"cfam": args.cfam, "sfam": args.sfam}, "bench", sfam
-        )
+        write_report(analysis, Path(tmp) / "report", describe_source(log), models, "bench")
         report = time.perf_counter() - start
     frames = len(analysis.plan)
-    total = scored + report
+    total = scored + gathered + report
     split = {**analysis.timings, "report": report}
     print(
         f"drive: {args.minutes:g} min, {frames} frames; analyze wall time {total:.1f} s, "
