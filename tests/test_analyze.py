@@ -106,6 +106,9 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
     assert (out / "figures" / "timeline.png").stat().st_size > 10_000
     html = (out / "index.html").read_text()
     assert "figures/timeline.png" in html
+    # Monitors this small flag the faulty drive (end-to-end detection with real monitors is
+    # test_end_to_end.py's): every incident gets its figures.
+    assert summary["incidents"]
     for incident in summary["incidents"]:
         assert f"figures/incident_{incident['id']}_frames.png" in html
         assert (out / "figures" / f"incident_{incident['id']}_cfam.png").is_file()
