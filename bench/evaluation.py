@@ -112,6 +112,9 @@ def main() -> None:
     print(table)
     minutes = (time.perf_counter() - started) / 60
     nominal = sum(1 for p in drives if p.name.startswith("nominal"))
+    # Other benchmarks' sections (bench/generalisation.py's) are kept below this one.
+    earlier = args.results.read_text() if args.results.is_file() else ""
+    kept = earlier[earlier.index("## Generalisation") :] if "## Generalisation" in earlier else ""
     args.results.write_text(
         "# Evaluation\n\n"
         "Reproduce with `.venv/bin/python bench/evaluation.py` (it simulates the set, fits the "
@@ -124,7 +127,9 @@ def main() -> None:
         "A fault counts as detected when an "
         "alarm goes off inside its window or within 0.5 s after it; latency from the fault's "
         "onset; frame AUROC of the fault-window frames against every nominal frame. "
-        '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n' + table
+        '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n'
+        + table
+        + ("\n" + kept if kept else "")
     )
     print(f"wrote {args.results} and {args.out}", file=sys.stderr)
 
