@@ -80,14 +80,14 @@ class SensorNorm:
         )
 
 
-def fit_norm(curves: list[npt.NDArray[np.floating]], lag: int = 1) -> SensorNorm:
-    """The nominal statistics of the features of ``curves`` (one ``(F, N)`` array per drive);
-    ``lag``: see :func:`curve_features`, as the analysis will score them.
+def fit_norm(curves: list[npt.NDArray[np.floating]]) -> SensorNorm:
+    """The nominal statistics of the features of ``curves`` (one ``(F, N)`` array per drive,
+    consecutive curves one monitor step apart).
 
     The scale has two parts: how much a feature varies within a drive, and how much its
     typical value moves from one drive to the next (lighting, road, camera): an unseen drive
     is scored against drives other than itself."""
-    features = [curve_features(c, lag) for c in curves]
+    features = [curve_features(c) for c in curves]
     median = np.nanmedian(np.concatenate(features), axis=0)
     floor = np.maximum(np.abs(median) * RELATIVE_FLOOR, 1e-12)
     per_drive = [np.log(f + floor) for f in features if np.isfinite(f).any()]
@@ -105,13 +105,13 @@ def fit_norm(curves: list[npt.NDArray[np.floating]], lag: int = 1) -> SensorNorm
     return SensorNorm(floor, centre, np.maximum(scale, MIN_SCALE))
 
 
-def cross_fitted_scores(curves: list[npt.NDArray[np.floating]], lag: int = 1) -> list[FloatArray]:
+def cross_fitted_scores(curves: list[npt.NDArray[np.floating]]) -> list[FloatArray]:
     """Each drive's ``(F,)`` sensor scores under the norm fitted on the other drives (its own
     where there is one drive only): the scores an unseen drive gets, for calibrating the
     alarm level; a norm fitted on a drive scores that drive better than any other."""
     if len(curves) < 2:
-        return [fit_norm(list(curves), lag).score(c, lag) for c in curves]
+        return [fit_norm(list(curves)).score(c) for c in curves]
     return [
-        fit_norm([c for j, c in enumerate(curves) if j != i], lag).score(curve, lag)
+        fit_norm([c for j, c in enumerate(curves) if j != i]).score(curve)
         for i, curve in enumerate(curves)
     ]
