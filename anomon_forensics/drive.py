@@ -24,7 +24,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -295,16 +294,17 @@ class Drive:
     ) -> Iterator[FrameBatch]:
         """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
 
-        ``also`` asks for the same frames at more sizes (``batch.extra[size]``): each image is
-        decoded once, at a size covering all of them, and resized. A frame whose image cannot
-        be decoded is skipped and counted in ``plan.quality.undecodable_frames``. ``only``
-        restricts decoding to those plan positions.
+        ``also`` asks for the same frames at more sizes (``batch.extra[size]``). Each size is
+        decoded from the message by its own decoder, so a monitor sees exactly the pixels it
+        was trained and calibrated on, whichever other monitors run beside it (resizing one
+        shared decode would blur them differently). A frame whose image cannot be decoded is
+        skipped and counted in ``plan.quality.undecodable_frames``. ``only`` restricts
+        decoding to those plan positions.
         """
         plan = self.plan
         wanted = None if only is None else {int(i) for i in only}
-        sizes = [size, *[s for s in also if s != size]]
-        cover = (max(s[0] for s in sizes), max(s[1] for s in sizes))
-        decoder = ImageDecoder(cover)
+        sizes = [size, *dict.fromkeys(s for s in also if s != size)]
+        decoders = {s: ImageDecoder(s) for s in sizes}
         camera, msgtype = plan.selection.camera_topic, plan.selection.camera_type
         buffers = {s: np.empty((batch_size, s[1], s[0], 3), dtype=np.uint8) for s in sizes}
         picked: list[int] = []
@@ -318,13 +318,9 @@ class Drive:
                 position += 1
                 continue
             try:
-                image = decoder.decode(self.reader.decode(message), msgtype)
+                decoded = self.reader.decode(message)
                 for target, buffer in buffers.items():
-                    buffer[len(picked)] = (
-                        image
-                        if target == cover
-                        else cv2.resize(image, target, interpolation=cv2.INTER_AREA)
-                    )
+                    buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
                 picked.append(position)
             except (ImageError, KeyError, ValueError):
                 plan.quality.undecodable_frames += 1

@@ -15,6 +15,7 @@ from anomon_forensics.errors import (
     UnknownTopicError,
 )
 from anomon_forensics.ingest import sniff_format
+from anomon_forensics.simulate import SimConfig, simulate
 
 DRIVE_FORMATS = ["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap"]
 
@@ -45,6 +46,23 @@ def test_every_format_round_trips_frames_and_commands(logs: dict[str, Path], fmt
     assert images[:, 12:, 4, 2].mean() < 70
     assert images[:, 12:, 28, 2].mean() > 180
     assert images[:, 12:, 28, 0].mean() < 70
+
+
+def test_a_size_decoded_beside_another_is_that_size_decoded_alone(tmp_path: Path) -> None:
+    """SFAM beside CFAM must see the pixels it was trained on alone: no blur from resizing
+    CFAM's square decode (a 480x360 JPEG decodes at a reduced scale for each size)."""
+    log = tmp_path / "drive.mcap"
+    simulate(log, SimConfig(seconds=2, seed=5, width=480, height=360))
+    with open_drive(log) as drive:
+        together = list(drive.batches(size=(128, 128), batch_size=8, also=[(64, 48)]))
+    with open_drive(log) as drive:
+        alone_small = np.concatenate([b.images for b in drive.batches((64, 48), 8)])
+        alone_large = np.concatenate([b.images for b in drive.batches((128, 128), 8)])
+    assert alone_small.shape[1:] == (48, 64, 3)
+    assert len(alone_small) > 10
+    beside = np.concatenate([b.extra[(64, 48)] for b in together])
+    np.testing.assert_array_equal(beside, alone_small)
+    np.testing.assert_array_equal(np.concatenate([b.images for b in together]), alone_large)
 
 
 def test_log_time_source_uses_the_recorders_clock(logs: dict[str, Path]) -> None:
