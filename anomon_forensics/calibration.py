@@ -29,7 +29,11 @@ from .pipeline import analyze_drive
 _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = tuple(REGISTRY)
-Scored = tuple[npt.NDArray[np.float64], npt.NDArray[np.float32] | None, int]
+#: A drive's deviations ``(F,)``, curves ``(F, N)`` and image detail ``(F,)`` (None for the
+#: baselines), and their frame interval.
+Scored = tuple[
+    npt.NDArray[np.float64], npt.NDArray[np.float32] | None, npt.NDArray[np.float64] | None, int
+]
 
 
 def _check_nominal(log: Path) -> None:
@@ -39,9 +43,8 @@ def _check_nominal(log: Path) -> None:
 
 
 def _scorer(record: dict[str, Any], device: str, drive: DriveOptions) -> Callable[[Path], Scored]:
-    """A function from a log to its ``(F,)`` deviations, its ``(F, N)`` curves (None for the
-    baselines) and their frame interval: the monitors as ``analyze`` scores them alone, the
-    baselines as ``evaluate`` does."""
+    """A function from a log to its :data:`Scored`: the monitors as ``analyze`` scores them
+    alone, the baselines as ``evaluate`` does."""
     kind = str(record["kind"])
     if kind in ANALYSED:
         found = from_record(record, device)
@@ -51,13 +54,13 @@ def _scorer(record: dict[str, Any], device: str, drive: DriveOptions) -> Callabl
         def monitor(log: Path) -> Scored:
             analysis = analyze_drive(log, cfam, sfam, options)
             result = analysis.monitors[kind]
-            return result.deviation, result.curves, analysis.frame_interval_ns
+            return result.deviation, result.curves, result.detail, analysis.frame_interval_ns
 
         return monitor
     baseline = from_record(record)
 
     def rival(log: Path) -> Scored:
-        return baseline.score_drive(log, drive)[1], None, baseline.frame_interval_ns
+        return baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns
 
     return rival
 
@@ -87,11 +90,12 @@ def recalibrate(
         _check_nominal(log)
     kind = str(record["kind"])
     score = _scorer(record, device, drive or DriveOptions())
-    deviations, curves, intervals, used = [], [], [], []
+    deviations, curves, details, intervals, used = [], [], [], [], []
     for number, log in enumerate(logs, start=1):
-        deviation, curve, interval_ns = score(log)
+        deviation, curve, detail, interval_ns = score(log)
         deviations.append(deviation)
         curves.append(curve)
+        details.append(detail)
         intervals.append(interval_ns)
         scored = int(np.isfinite(deviation).sum())
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
@@ -101,6 +105,7 @@ def recalibrate(
     floor = resolution_floor(record) if kind in ("cfam", "sfam") else 0.0
     interval_ns = int(np.median(intervals))
     kept = [c for c in curves if c is not None]
+    kept_details = [d for d in details if d is not None]
     detection = calibrate_monitor(
         deviations,
         kept if len(kept) == len(curves) else None,
@@ -108,6 +113,7 @@ def recalibrate(
         false_alarms_per_hour,
         floor=floor,
         window=window,
+        details=kept_details if len(kept_details) == len(details) else None,
     )
     new = {key: value for key, value in record.items() if key not in _HEADER}
     previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}

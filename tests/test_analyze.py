@@ -102,6 +102,12 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
     assert curves["cfam_energy"].shape == (280, 15)
     assert curves["cfam_grid"].shape == (15,)
     assert curves["sfam_dssim"].shape == (280, 15)
+    # The sensor channel's image detail: on every CFAM frame, on SFAM's scored frames only.
+    assert np.isfinite(curves["cfam_detail"]).all()
+    assert curves["cfam_detail"].min() > 0
+    np.testing.assert_array_equal(
+        np.isfinite(curves["sfam_detail"]), frames["sfam_deviation"].notna().to_numpy()
+    )
     assert summary["monitors"]["cfam"]["frames_scored"] == 280
     assert (out / "figures" / "timeline.png").stat().st_size > 10_000
     html = (out / "index.html").read_text()

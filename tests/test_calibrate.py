@@ -84,10 +84,14 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
         ].to_numpy()
         for name in ("a", "b")
     ]
-    curves = [np.load(tmp_path / name / "curves.npz")["sfam_dssim"] for name in ("a", "b")]
+    arrays = [np.load(tmp_path / name / "curves.npz") for name in ("a", "b")]
+    curves = [a["sfam_dssim"] for a in arrays]
+    details = [a["sfam_detail"] for a in arrays]
     floor = resolution_floor(torch.load(setup["sfam"], weights_only=True))
     interval = record["window"]["interval_ns"]
-    expected = calibrate_monitor(deviations, curves, interval, 4.0, floor=floor, window=6)
+    expected = calibrate_monitor(
+        deviations, curves, interval, 4.0, floor=floor, window=6, details=details
+    )
     assert_nested_close(record["detection"], expected)
     kofn = expected["deviation"]["k-of-n"]["trigger"]
     assert record["threshold"] == pytest.approx(kofn["reference"])

@@ -20,6 +20,7 @@ from anomon_forensics.detection.triggers import (
     k_of_n,
     kth_largest,
 )
+from anomon_forensics.scoring.images import image_detail
 
 INTERVAL_NS = 50_000_000  # 20 Hz
 
@@ -179,9 +180,42 @@ def test_sensor_score_flags_a_frozen_and_a_flat_curve() -> None:
     nominal_high = np.nanmax(norm.score(curves[:400]))
     assert score[51:80].min() > nominal_high
     assert score[121:150].min() > nominal_high
-    assert curve_features(test).shape == (200, 3)
+    features = curve_features(test)
+    assert features.shape == (200, 4)
+    assert np.isnan(features[:, 3]).all()  # no image detail given
     again = SensorNorm.from_dict(norm.as_dict())
     np.testing.assert_array_equal(again.score(test), score)
+
+
+def test_image_detail_is_the_mean_neighbour_difference() -> None:
+    grey = np.array([[0, 3], [6, 9]], dtype=np.uint8)
+    image = np.repeat(grey[None, :, :, None], 3, axis=3)  # (1, 2, 2, 3)
+    # across: |3 - 0| and |9 - 6|; down: |6 - 0| and |9 - 3|
+    assert image_detail(image).tolist() == [4.5]
+
+
+def test_the_detail_feature_flags_a_noisy_and_a_black_camera_the_curves_miss() -> None:
+    rng = np.random.default_rng(11)
+    curves = [_bowls(rng, 400, 0.1) for _ in range(3)]
+    details = [6.0 * np.exp(rng.normal(0, 0.1, 400)) for _ in range(3)]
+    norm = fit_norm(curves, details)
+    assert norm.centre.size == 4
+    test_curves = _bowls(rng, 100, 0.1)  # the curves look nominal throughout
+    test_detail = 6.0 * np.exp(rng.normal(0, 0.1, 100))
+    test_detail[20:40] *= 4.0  # pixel noise
+    test_detail[60:80] *= 0.2  # a black lens
+    score = norm.score(test_curves, 1, test_detail)
+    nominal_high = max(np.nanmax(norm.score(c, 1, d)) for c, d in zip(curves, details, strict=True))
+    assert score[20:40].min() > 1.5 * nominal_high
+    assert score[60:80].min() > 1.5 * nominal_high
+    assert np.nanmax(np.delete(score, np.r_[20:40, 60:80])) < 1.5 * nominal_high
+    # A norm from before the detail feature reads the curves only, detail given or not.
+    old = fit_norm(curves)
+    assert old.centre.size == 3
+    np.testing.assert_array_equal(old.score(test_curves, 1, test_detail), old.score(test_curves))
+    crossed = cross_fitted_scores(curves, details)
+    others = fit_norm(curves[1:], details[1:])
+    np.testing.assert_array_equal(crossed[0], others.score(curves[0], 1, details[0]))
 
 
 def _bowls(rng: np.random.Generator, frames: int, level: float) -> np.ndarray:

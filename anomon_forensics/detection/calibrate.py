@@ -44,9 +44,11 @@ def calibrate_monitor(
     *,
     floor: float = 0.0,
     window: int = 10,
+    details: Sequence[FloatArray] | None = None,
 ) -> dict[str, Any]:
     """The ``detection`` section of a model file, from nominal drives: ``deviations`` one
-    ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel).
+    ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel) and
+    ``details`` their ``(F,)`` image detail (None: the sensor channel reads the curves only).
     ``per_hour``: false alarms per hour of an analysis with both monitors, all channels."""
     per_hour = per_hour * MONITOR_SHARE
     share = DEVIATION_SHARE if curves is not None else 1.0
@@ -61,9 +63,10 @@ def calibrate_monitor(
         },
     }
     if curves is not None:
-        norm = fit_norm(list(curves))
+        kept = None if details is None else list(details)
+        norm = fit_norm(list(curves), kept)
         # The alarm level comes from each drive scored as if unseen.
-        scores = cross_fitted_scores(list(curves))
+        scores = cross_fitted_scores(list(curves), kept)
         section["sensor"] = {
             "norm": norm.as_dict(),
             **{

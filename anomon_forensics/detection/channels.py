@@ -155,7 +155,9 @@ def sensor_channel(
         # SFAM's curves change between frames one of its own steps apart, as calibrated.
         lag = sfam_stride if name == "sfam" else 1
         parts.append(
-            SensorPart(name, norm.score(scores.curves, lag), rule.at_interval(interval_ns))
+            SensorPart(
+                name, norm.score(scores.curves, lag, scores.detail), rule.at_interval(interval_ns)
+            )
         )
     return SensorChannel(parts) if parts else None
 

@@ -201,9 +201,12 @@ def write_curves(analysis: Analysis, target: Path) -> None:
         if result is None:
             arrays[f"{name}_grid"] = np.zeros(0)
             arrays[f"{name}_{key}"] = np.zeros((len(analysis.plan), 0), dtype=np.float32)
+            arrays[f"{name}_detail"] = np.full(len(analysis.plan), np.nan)
         else:
             arrays[f"{name}_grid"] = result.grid
             arrays[f"{name}_{key}"] = result.curves
+            # The sensor channel's image feature of the frame each score sits on.
+            arrays[f"{name}_detail"] = result.detail
     np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
 
 

@@ -20,19 +20,22 @@ from anomon_forensics.drive import Drive, FramePlan
 
 from .dssim import SfamMonitor
 from .energy import CfamMonitor
+from .images import image_detail
 
 
 @dataclass
 class MonitorScores:
-    """One monitor over one drive: ``curves (F, N)`` over ``grid (N,)``, the best candidate
-    and the deviation of the recorded command from it, ``(F,)`` each (NaN: not scored), and
-    the model record they came from."""
+    """One monitor over one drive: ``curves (F, N)`` over ``grid (N,)``, the best candidate,
+    the deviation of the recorded command from it and the image detail of the frame the
+    score sits on (``scoring.images.image_detail``, for the sensor channel), ``(F,)`` each
+    (NaN: not scored), and the model record they came from."""
 
     name: str
     grid: npt.NDArray[np.float64]
     curves: npt.NDArray[np.float32]
     best: npt.NDArray[np.float64]
     deviation: npt.NDArray[np.float64]
+    detail: npt.NDArray[np.float64]
     model: dict[str, Any]
 
     @property
@@ -58,6 +61,7 @@ def _empty(name: str, frames: int, monitor: CfamMonitor | SfamMonitor) -> Monito
         curves=np.full((frames, grid.size), np.nan, dtype=np.float32),
         best=np.full(frames, np.nan),
         deviation=np.full(frames, np.nan),
+        detail=np.full(frames, np.nan),
         model=monitor.record,
     )
 
@@ -102,6 +106,7 @@ def score_drive(
             result.deviation[batch.index] = np.where(
                 np.isfinite(batch.steering), scores.deviation, np.nan
             )
+            result.detail[batch.index] = image_detail(batch.images)
             timings["cfam"] += time.perf_counter() - clock
             clock = time.perf_counter()
         if sfam is not None:
@@ -154,3 +159,4 @@ def _score_sfam(
     result.curves[target_ids] = curves
     result.best[target_ids] = scores.best  # type: ignore[attr-defined]
     result.deviation[target_ids] = scores.deviation  # type: ignore[attr-defined]
+    result.detail[target_ids] = image_detail(images[window[:, -1]])

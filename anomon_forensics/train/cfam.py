@@ -18,7 +18,7 @@ from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.energy import EnergyScorer, score_curves
-from anomon_forensics.scoring.images import images_to_tensor
+from anomon_forensics.scoring.images import image_detail, images_to_tensor
 
 from .common import (
     held_back_detection,
@@ -210,6 +210,7 @@ def train_cfam(
         options.false_alarms_per_hour,
         step,
         options.window,
+        image_detail(frames.images[trainer.val_index]),
     )
     payload = model_payload(
         config=config.as_dict(),

@@ -125,9 +125,11 @@ def held_back_detection(
     per_hour: float,
     floor: float,
     window: int,
+    detail: npt.NDArray[np.float64],
 ) -> dict[str, Any]:
     """The ``detection`` section calibrated on held-back frames ``(V,)`` in time order, split
-    by the log they come from (``log_index``) so that no trigger spans two drives."""
+    by the log they come from (``log_index``) so that no trigger spans two drives; ``detail
+    (V,)``: the image detail of the frame each score sits on."""
     logs = np.unique(log_index)
     parts = [log_index == log for log in logs]
     return calibrate_monitor(
@@ -137,4 +139,5 @@ def held_back_detection(
         per_hour,
         floor=floor,
         window=window,
+        details=[detail[p] for p in parts],
     )

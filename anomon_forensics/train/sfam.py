@@ -35,7 +35,7 @@ from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.dssim import DssimScorer
 from anomon_forensics.scoring.energy import score_curves
-from anomon_forensics.scoring.images import images_to_tensor
+from anomon_forensics.scoring.images import image_detail, images_to_tensor
 from anomon_forensics.scoring.ssim import dssim, ssim
 
 from .common import (
@@ -337,6 +337,8 @@ def train_sfam(
         options.false_alarms_per_hour,
         step,
         options.window,
+        # Each score sits on the frame it predicts, one stride after its end.
+        image_detail(frames.images[held["ends"][at_stride] + options.stride]),
     )
     payload = model_payload(
         config=config.as_dict(),
