@@ -194,7 +194,7 @@ def test_image_detail_is_the_mean_neighbour_difference() -> None:
     assert image_detail(image).tolist() == [4.5]
 
 
-def test_the_detail_feature_flags_a_noisy_and_a_black_camera_the_curves_miss() -> None:
+def test_the_detail_feature_flags_a_noisy_camera_the_curves_miss() -> None:
     rng = np.random.default_rng(11)
     curves = [_bowls(rng, 400, 0.1) for _ in range(3)]
     details = [6.0 * np.exp(rng.normal(0, 0.1, 400)) for _ in range(3)]
@@ -203,12 +203,11 @@ def test_the_detail_feature_flags_a_noisy_and_a_black_camera_the_curves_miss() -
     test_curves = _bowls(rng, 100, 0.1)  # the curves look nominal throughout
     test_detail = 6.0 * np.exp(rng.normal(0, 0.1, 100))
     test_detail[20:40] *= 4.0  # pixel noise
-    test_detail[60:80] *= 0.2  # a black lens
+    test_detail[60:80] *= 0.2  # dusk or fog: less detail is no sensor fault by itself
     score = norm.score(test_curves, 1, test_detail)
     nominal_high = max(np.nanmax(norm.score(c, 1, d)) for c, d in zip(curves, details, strict=True))
     assert score[20:40].min() > 1.5 * nominal_high
-    assert score[60:80].min() > 1.5 * nominal_high
-    assert np.nanmax(np.delete(score, np.r_[20:40, 60:80])) < 1.5 * nominal_high
+    assert np.nanmax(np.delete(score, np.r_[20:40])) < 1.5 * nominal_high
     # A norm from before the detail feature reads the curves only, detail given or not.
     old = fit_norm(curves)
     assert old.centre.size == 3

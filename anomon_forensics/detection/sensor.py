@@ -7,10 +7,12 @@ flat curve: the image no longer says anything about the command) and how much it
 since the last frame (a frozen camera repeats one curve exactly). The curves alone do not
 tell heavy pixel noise from a hard scene on every vehicle, so a fourth feature is taken from
 the monitor's own input image: its fine detail (``scoring.images.image_detail``), which noise
-raises and a black or covered lens lowers. Each feature is taken as a logarithm and compared
-with nominal driving by a robust z-score, on the side a failing camera moves it to; a frame's
-sensor score is the largest of them, calibrated and triggered like a deviation. Model files
-calibrated before the detail feature have three features and are scored on those.
+raises far above any nominal frame. Only a rise counts: detail also falls with dusk, fog or a
+low-contrast road, and a black or covered lens is told by the curves already. Each feature
+is taken as a logarithm and compared with nominal driving by a robust z-score, on the side a
+failing camera moves it to; a frame's sensor score is the largest of them, calibrated and
+triggered like a deviation. Model files calibrated before the detail feature have three
+features and are scored on those.
 """
 
 from __future__ import annotations
@@ -25,9 +27,9 @@ FloatArray = npt.NDArray[np.float64]
 FEATURES = ("fit", "spread", "change", "detail")
 #: Which way each feature leaves nominal driving when the camera fails: +1 only upwards (a
 #: worse best fit), -1 only downwards (a flatter curve), 0 both (a frozen curve changes less,
-#: a noisy one more; a noisy image has more detail, a black one less). A better fit or a
-#: steeper curve than usual is no sensor fault.
-SIDES = np.array([1.0, -1.0, 0.0, 0.0])
+#: a noisy one more), +1 for the image detail (noise adds it; less of it is often the light).
+#: A better fit or a steeper curve than usual is no sensor fault.
+SIDES = np.array([1.0, -1.0, 0.0, 1.0])
 #: Added before the logarithm, relative to the feature's nominal median: an exact zero (a
 #: repeated curve) stays finite, and differences far under the curve's scale count as zero.
 RELATIVE_FLOOR = 1e-6

@@ -17,7 +17,7 @@ def images_to_tensor(images: npt.NDArray[np.uint8], device: torch.device | str =
 def image_detail(images: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64]:
     """``(B, H, W, 3)`` uint8 RGB -> ``(B,)`` the mean absolute difference of neighbouring
     grey levels, across and down: how much fine structure a frame has. Pixel noise raises it
-    far above a rendered or real road scene; a black, covered or defocused lens lowers it."""
+    far above a rendered or real road scene."""
     grey = images.astype(np.float32).mean(axis=-1)  # (B, H, W)
     across = np.abs(np.diff(grey, axis=2)).mean(axis=(1, 2))
     down = np.abs(np.diff(grey, axis=1)).mean(axis=(1, 2))
