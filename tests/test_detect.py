@@ -7,6 +7,7 @@ from anomon_forensics.detection.alarm_rate import calibrate_channel, episode_pea
 from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.detection.sensor import (
     SensorNorm,
+    between_drive_spread,
     cross_fitted_scores,
     curve_features,
     fit_norm,
@@ -213,7 +214,7 @@ def test_the_detail_feature_flags_a_noisy_camera_the_curves_miss() -> None:
     assert old.centre.size == 3
     np.testing.assert_array_equal(old.score(test_curves, 1, test_detail), old.score(test_curves))
     crossed = cross_fitted_scores(curves, details)
-    others = fit_norm(curves[1:], details[1:])
+    others = SensorNorm(norm.floor, fit_norm(curves[1:], details[1:]).centre, norm.scale)
     np.testing.assert_array_equal(crossed[0], others.score(curves[0], 1, details[0]))
 
 
@@ -229,17 +230,30 @@ def test_the_sensor_scale_counts_how_far_drives_differ() -> None:
     alike = [_bowls(rng, 500, 0.1) for _ in range(4)]
     apart = [_bowls(rng, 500, level) for level in (0.05, 0.1, 0.2, 0.4)]
     within = fit_norm(alike).scale[0]
-    # The best fit's log moves by log 2 from drive to drive: its standard deviation is added.
-    between = np.std(np.log([0.05, 0.1, 0.2, 0.4]), ddof=1)
+    # The best fit's log moves by log 2 from drive to drive: the 90 % upper bound of its
+    # standard deviation from four drives (three degrees of freedom) is added.
+    between = np.std(np.log([0.05, 0.1, 0.2, 0.4]), ddof=1) * np.sqrt(3 / 0.5844)
     assert fit_norm(apart).scale[0] == pytest.approx(np.hypot(within, between), rel=0.15)
+
+
+def test_the_between_drive_bound_follows_the_chi_square_quantiles() -> None:
+    centres = np.array([[0.0], [1.0], [2.0]])
+    assert between_drive_spread(centres)[0] == pytest.approx(1.0 * np.sqrt(2 / 0.2107))
+    assert between_drive_spread(centres[:1]).tolist() == [0.0]
+    # Past the table, the approximation joins it smoothly: the factor shrinks towards one.
+    many = np.arange(40.0)[:, None]
+    factor = between_drive_spread(many)[0] / np.std(many, ddof=1)
+    assert 1.0 < factor < np.sqrt(10 / 4.8652)
 
 
 def test_cross_fitted_scores_score_each_drive_by_the_others() -> None:
     rng = np.random.default_rng(10)
     drives = [_bowls(rng, 300, level) for level in (0.1, 0.1, 0.1, 0.3)]
     scores = cross_fitted_scores(drives)
+    whole = fit_norm(drives)
     for i, curve in enumerate(drives):
-        others = fit_norm([c for j, c in enumerate(drives) if j != i])
+        centre = fit_norm([c for j, c in enumerate(drives) if j != i]).centre
+        others = SensorNorm(whole.floor, centre, whole.scale)
         np.testing.assert_array_equal(scores[i], others.score(curve))
     # The odd drive looks worse to the others than to a norm that has seen it.
     assert np.nanmedian(scores[3]) > np.nanmedian(fit_norm(drives).score(drives[3]))

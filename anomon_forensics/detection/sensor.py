@@ -35,6 +35,24 @@ SIDES = np.array([1.0, -1.0, 0.0, 1.0])
 RELATIVE_FLOOR = 1e-6
 #: The smallest scale of a log-feature: changes under 1 % are never a fault by themselves.
 MIN_SCALE = np.full(len(FEATURES), 0.01)
+#: The chi-square distribution's 10 % quantile for 1-10 degrees of freedom: a few drives'
+#: spread understates how far the next drive may lie, so its 90 % upper bound is used.
+CHI2_10 = (0.01579, 0.2107, 0.5844, 1.0636, 1.6103, 2.2041, 2.8331, 3.4895, 4.1682, 4.8652)
+
+
+def between_drive_spread(centres: FloatArray) -> FloatArray:
+    """``centres: (D, K)`` each drive's typical feature values -> ``(K,)`` the 90 % upper
+    confidence bound of their standard deviation (zero for one drive)."""
+    drives = int(np.isfinite(centres).all(axis=1).sum())
+    if drives < 2:
+        return np.zeros(centres.shape[1])
+    dof = drives - 1
+    if dof <= len(CHI2_10):
+        quantile = CHI2_10[dof - 1]
+    else:  # Wilson and Hilferty's approximation, close for more degrees of freedom
+        quantile = dof * (1 - 2 / (9 * dof) - 1.2816 * np.sqrt(2 / (9 * dof))) ** 3
+    spread = np.nanstd(centres, axis=0, ddof=1)
+    return np.nan_to_num(spread) * np.sqrt(dof / quantile)
 
 
 def curve_features(
@@ -111,8 +129,9 @@ def fit_norm(curves: list[npt.NDArray[np.floating]], details: Details = None) ->
     detail per drive; None: the curves' features only).
 
     The scale has two parts: how much a feature varies within a drive, and how much its
-    typical value moves from one drive to the next (lighting, road, camera): an unseen drive
-    is scored against drives other than itself."""
+    typical value may move from one drive to the next (lighting, road, camera), as bounded by
+    :func:`between_drive_spread`: an unseen drive is scored against drives other than
+    itself."""
     features = _features(curves, details)
     used = features[0].shape[1]
     median = np.nanmedian(np.concatenate(features), axis=0)
@@ -127,26 +146,28 @@ def fit_norm(curves: list[npt.NDArray[np.floating]], details: Details = None) ->
     mad = np.nanmedian(np.abs(residual), axis=0) * 1.4826
     low, high = np.nanquantile(residual, [0.05, 0.95], axis=0)
     within = np.maximum(mad, (high - low) / 3.29)
-    between = np.nanstd(centres, axis=0, ddof=1) if len(centres) > 1 else np.zeros(used)
-    scale = np.sqrt(within**2 + np.nan_to_num(between) ** 2)
+    scale = np.sqrt(within**2 + between_drive_spread(centres) ** 2)
     return SensorNorm(floor, centre, np.maximum(scale, MIN_SCALE[:used]))
 
 
 def cross_fitted_scores(
     curves: list[npt.NDArray[np.floating]], details: Details = None
 ) -> list[FloatArray]:
-    """Each drive's ``(F,)`` sensor scores under the norm fitted on the other drives (its own
-    where there is one drive only): the scores an unseen drive gets, for calibrating the
-    alarm level; a norm fitted on a drive scores that drive better than any other."""
+    """Each drive's ``(F,)`` sensor scores about the centre fitted on the other drives (its
+    own where there is one drive only), at the scale of the norm of all of them: the scores
+    an unseen drive gets from that norm, for calibrating the alarm level (a centre fitted on
+    a drive suits that drive better than any other)."""
     per_drive = list(details) if details is not None else [None] * len(curves)
-
-    def others(i: int) -> Details:
-        return None if details is None else [d for j, d in enumerate(details) if j != i]
-
+    norm = fit_norm(list(curves), details)
     if len(curves) < 2:
-        norm = fit_norm(list(curves), details)
         return [norm.score(c, 1, d) for c, d in zip(curves, per_drive, strict=True)]
+
+    def others(i: int) -> SensorNorm:
+        rest = None if details is None else [d for j, d in enumerate(details) if j != i]
+        centre = fit_norm([c for j, c in enumerate(curves) if j != i], rest).centre
+        return SensorNorm(norm.floor, centre, norm.scale)
+
     return [
-        fit_norm([c for j, c in enumerate(curves) if j != i], others(i)).score(curve, 1, detail)
+        others(i).score(curve, 1, detail)
         for i, (curve, detail) in enumerate(zip(curves, per_drive, strict=True))
     ]
