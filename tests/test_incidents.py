@@ -18,7 +18,16 @@ def channel(name: str, deviation: np.ndarray, rule: TriggerRule = EVERY_FRAME) -
     grid = np.linspace(-1, 1, 3)
     curves = np.zeros((deviation.size, 3), dtype=np.float32)
     best = np.zeros(deviation.size)
-    return DeviationChannel(name, grid, curves, best, deviation, {}, rule)
+    return DeviationChannel(
+        name=name,
+        grid=grid,
+        curves=curves,
+        best=best,
+        deviation=deviation,
+        detail=np.full(deviation.size, np.nan),
+        model={},
+        rule=rule,
+    )
 
 
 def spikes(*runs: tuple[int, int], value: float = 1.0) -> np.ndarray:
