@@ -22,7 +22,7 @@ from .drive import DriveOptions
 from .errors import UsageError
 from .evaluation.run import read_truth, truth_path
 from .hashing import path_sha256
-from .models.checkpoint import load_model, save_model
+from .models.checkpoint import check_model_output, load_model, save_model
 from .monitors import ANALYSED, REGISTRY, from_record
 from .pipeline import analyze_drive
 
@@ -86,6 +86,7 @@ def recalibrate(
     if window < 1:
         raise UsageError("--window must be at least 1")
     record = load_model(model, KINDS)
+    check_model_output(Path(out))
     for log in logs:
         _check_nominal(log)
     kind = str(record["kind"])

@@ -642,11 +642,13 @@ def evaluate_command(
     and false alarms per hour, per monitor and scenario, next to the baselines."""
     from .analysis import AnalyzeOptions
     from .evaluation import evaluate_drives, write_evaluation
+    from .folders import check_output_folder
     from .monitors import Baseline, load_monitor, require_a_monitor
 
     with _user_errors():
         _check_device(device)
         require_a_monitor(cfam_model, sfam_model)
+        check_output_folder(out, drives)
         cfam = load_monitor(cfam_model, "cfam", device) if cfam_model else None
         sfam = load_monitor(sfam_model, "sfam", device) if sfam_model else None
         baselines: list[Baseline] = [

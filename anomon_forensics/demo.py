@@ -11,9 +11,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .errors import UsageError
 from .evaluation.run import read_truth
 from .evaluation.table import GRACE_S
+from .folders import claim_folder
 from .pipeline import run_analysis
 from .shipped import CFAM, SFAM
 from .simulate import SimConfig, simulate
@@ -47,9 +47,7 @@ def _train_on_the_spot(folder: Path, echo: Callable[[str], None]) -> tuple[Path,
 def run_demo(
     out: Path, train: bool = False, device: str = "cpu", echo: Callable[[str], None] = print
 ) -> list[dict[str, Any]]:
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out} exists and is not a folder")
+    out = claim_folder(Path(out), "demo")
     drives = out / "drives"
     drives.mkdir(parents=True, exist_ok=True)
     logs, truths = [], []

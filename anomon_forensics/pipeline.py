@@ -27,6 +27,7 @@ from .detection.incidents import find_incidents
 from .drive import DriveOptions, FramePlan, open_drive
 from .errors import UsageError
 from .evidence import gather_evidence
+from .folders import check_output_folder, claim_folder
 from .hashing import path_sha256
 from .ingest import sniff_format
 from .monitors import load_monitor, require_a_monitor
@@ -183,12 +184,18 @@ def run_analysis(
         trigger=trigger,
     )
     options = AnalyzeOptions(drive or DriveOptions(), detection)
+    for log in logs:
+        sniff_format(log)  # a missing or unreadable log fails before the first is scored
     names = _report_names(logs)
+    targets = [out] if len(logs) == 1 else [out / name for name in names]
+    for target in {out, *targets}:
+        check_output_folder(target, logs)
+    if len(logs) > 1:
+        claim_folder(out, "index")
     if live is None:
         live = sys.stderr.isatty() and not os.environ.get("CI")
     summaries = []
-    for log, name in zip(logs, names, strict=True):
-        target = out if len(logs) == 1 else out / name
+    for log, target in zip(logs, targets, strict=True):
         update, stop = _progress_printer(log.name, live)
         started = time.perf_counter()
         try:

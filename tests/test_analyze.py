@@ -43,6 +43,7 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
     assert "report in" in stdout
     assert {p.name for p in out.iterdir()} == {
         "summary.json",
+        "anomon-forensics.json",
         "frames.csv",
         "curves.npz",
         "figures",
@@ -263,7 +264,7 @@ def test_a_folder_that_is_not_a_report_is_not_overwritten(
     (out / "notes.txt").write_text("keep me")
     code, _, stderr = analyze(setup, setup["faulty"], out)
     assert code == 2
-    assert "not a report" in stderr
+    assert "did not write" in stderr
     assert (out / "notes.txt").read_text() == "keep me"
 
 

@@ -149,6 +149,7 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
     )
     assert code == 0, stderr
     assert sorted(p.name for p in out.iterdir()) == [
+        "anomon-forensics.json",
         "detection.csv",
         "evaluation.json",
         "evaluation.md",

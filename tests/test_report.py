@@ -42,6 +42,7 @@ def test_the_report_is_written_from_the_analysis_alone(analysis: Analysis, tmp_p
     out = tmp_path / "out"
     summary = write_report(analysis, out, SOURCE, MODELS, "anomon-forensics analyze x")
     assert sorted(p.name for p in out.iterdir()) == [
+        "anomon-forensics.json",
         "curves.npz",
         "figures",
         "frames.csv",

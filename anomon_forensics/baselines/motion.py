@@ -19,7 +19,7 @@ import numpy.typing as npt
 from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
 from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.models.checkpoint import check_model_output, load_model
 from anomon_forensics.train.common import common_fields
 from anomon_forensics.train.data import load_frames
 from anomon_forensics.train.loop import finish
@@ -71,6 +71,7 @@ def train_motion(
     """Fit ``u = a * shift + b`` on the training part, calibrate on the held-back part."""
     if options.stride < 1:
         raise UsageError("--stride must be at least 1")
+    check_model_output(out)
     frames = load_frames(paths, SIZE, options.held_back_fraction, drive)
     shifts = _drive_shifts(frames.images, frames.log_index, options.stride)
     ok = np.isfinite(shifts) & np.isfinite(frames.steering)

@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
 from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.models.checkpoint import check_model_output, load_model
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.train.cfam import augment
@@ -140,6 +140,7 @@ def train_regressor(
     """Train on the training part of ``paths``, calibrate on the held-back part, save."""
     if options.epochs < 1:
         raise UsageError("--epochs must be at least 1")
+    check_model_output(out)
     frames = load_frames(paths, (SIZE, SIZE), options.held_back_fraction, drive)
     trainer = RegressorTrainer(frames, options)
     run_epochs(trainer, "regressor", options.epochs, out, frames, options)

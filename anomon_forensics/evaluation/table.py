@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from anomon_forensics.folders import replace_folder, staging_for
+from anomon_forensics.folders import writing_folder
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
 from .labels import CLASS_CHANNEL
@@ -227,14 +226,7 @@ def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
     ``roc.png`` into ``out`` (replaced whole, atomically); return the markdown."""
     detections, nominal = detection_rows(evaluation), nominal_rows(evaluation)
     text = markdown(detections, nominal)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        from anomon_forensics.errors import UsageError
-
-        raise UsageError(f"{out} exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = staging_for(out)
-    try:
+    with writing_folder(Path(out), "evaluation") as staging:
         header = f"# Evaluation\n\n`{command}`\n\n{len(evaluation.drives)} drives.\n\n"
         (staging / "evaluation.md").write_text(header + text)
         tables: list[tuple[str, type, list[Any]]] = [
@@ -261,7 +253,4 @@ def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
         figure = roc_figure(evaluation)
         figure.savefig(staging / "roc.png", dpi=100)
         plt.close(figure)
-        replace_folder(staging, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return text

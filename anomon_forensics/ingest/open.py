@@ -26,6 +26,8 @@ def sniff_format(path: Path) -> str:
         if not (path / "metadata.yaml").is_file():
             raise LogOpenError(path, "folder has no metadata.yaml, so it is not a ROS 2 bag")
         return "ros2"
+    if not path.is_file():  # reading a FIFO or a device would block or never end
+        raise LogOpenError(path, "not a regular file (a FIFO, device or socket)")
     try:
         with path.open("rb") as stream:
             head = stream.read(16)

@@ -20,6 +20,8 @@ from anomon_forensics.folders import atomic_file
 FORMAT_NAME = "anomon-forensics-model"
 FORMAT_VERSION = 1
 PLAIN = (str, int, float, bool, type(None))
+#: Every kind of model file the tool writes.
+KINDS = ("cfam", "sfam", "regressor", "motion")
 
 
 class ModelFileError(ForensicsError):
@@ -50,8 +52,24 @@ def save_model(path: Path, kind: str, payload: dict[str, Any]) -> None:
     """Write a model file atomically (a temporary file renamed into place)."""
     record = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "kind": kind, **payload}
     _check_plain(record, "model")
+    check_model_output(Path(path))
     with atomic_file(Path(path)) as tmp:
         torch.save(record, tmp)
+
+
+def check_model_output(path: Path) -> None:
+    """Refuse, before any long work, to write a model over anything but a model file of
+    ours."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise ModelFileError(path, "exists and is not a plain file; choose another --out")
+    if not path.exists():
+        return
+    try:
+        load_model(path, KINDS)
+    except ModelFileError:
+        raise ModelFileError(
+            path, "exists and is not a model file of this tool; it is left as it is"
+        ) from None
 
 
 def load_model(path: Path | str, kind: str | tuple[str, ...]) -> dict[str, Any]:

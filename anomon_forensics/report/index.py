@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from anomon_forensics.folders import atomic_file
+from anomon_forensics.folders import writing_folder
 
 from .render import template
 
@@ -21,5 +21,5 @@ def write_index(out: Path, names: list[str], summaries: list[dict[str, Any]]) ->
         }
         for name, summary in zip(names, summaries, strict=True)
     ]
-    with atomic_file(out / "index.html") as tmp:
-        tmp.write_text(template("index.html.j2").render(rows=rows))
+    with writing_folder(out, "index") as staging:
+        (staging / "index.html").write_text(template("index.html.j2").render(rows=rows))

@@ -10,7 +10,6 @@ run never leaves a half report that looks whole.
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,8 +22,7 @@ from anomon_forensics.analysis import Analysis
 from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
 from anomon_forensics.detection.channels import SensorChannel, expected_false_alarms
 from anomon_forensics.detection.triggers import alarms
-from anomon_forensics.errors import UsageError
-from anomon_forensics.folders import replace_folder, staging_for
+from anomon_forensics.folders import writing_folder
 
 from . import plots
 
@@ -274,16 +272,9 @@ def write_report(
 ) -> dict[str, Any]:
     """Write the whole report folder at ``out`` atomically; return the summary. ``source``
     and ``models``: see :func:`build_summary`."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
-        raise UsageError(f"{out} is a folder that is not a report; choose an empty or new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = staging_for(out)
-    figures = staging / "figures"
-    figures.mkdir()
-    try:
+    with writing_folder(Path(out), "report") as staging:
+        figures = staging / "figures"
+        figures.mkdir()
         summary = build_summary(analysis, source, models, command)
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         write_frames_csv(analysis, staging / "frames.csv")
@@ -295,9 +286,6 @@ def write_report(
             summary=summary, incident_figures=incident_figures, quality_rows=quality_rows
         )
         (staging / "index.html").write_text(html)
-        replace_folder(staging, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return summary
 
 

@@ -214,8 +214,9 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
     if fmt not in LOG_FORMATS:
         raise UsageError(f"--format must be one of {', '.join(LOG_FORMATS)}, not {fmt!r}")
     out, truth_path = output_paths(out, fmt)
-    if out.exists():
-        raise UsageError(f"{out} already exists; remove it or choose another path")
+    for path in (out, truth_path):
+        if path.exists() or path.is_symlink():
+            raise UsageError(f"{path} already exists; remove it or choose another path")
     if not out.parent.is_dir():
         raise UsageError(f"{out.parent} is not a folder")
     chosen = variant(config.vehicle)

@@ -16,6 +16,7 @@ from torch import Tensor
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
+from anomon_forensics.models.checkpoint import check_model_output
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.energy import EnergyScorer, score_curves
 from anomon_forensics.scoring.images import image_detail, images_to_tensor
@@ -196,6 +197,7 @@ def train_cfam(
         raise UsageError("the steering grid needs at least 2 candidates")
     config = CfamConfig.preset(options.preset)
     size = (config.image_size, config.image_size)
+    check_model_output(out)
     frames = load_frames(paths, size, options.held_back_fraction, drive)
     trainer = CfamTrainer(frames, options)
     run_epochs(trainer, "cfam", options.epochs, out, frames, options)

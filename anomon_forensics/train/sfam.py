@@ -30,6 +30,7 @@ from torch import Tensor
 
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
+from anomon_forensics.models.checkpoint import check_model_output
 from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
@@ -317,6 +318,7 @@ def train_sfam(
     if options.stride < 0:
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
     config = SfamConfig.preset(options.preset)
+    check_model_output(out)
     frames = load_frames(paths, (config.width, config.height), options.held_back_fraction, drive)
     if options.stride == 0:  # one step of about STEP_S, whatever the camera's rate
         options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
