@@ -24,6 +24,48 @@ class AnalyzeOptions:
     batch_size: int = 64
 
 
+#: The share of a drive's camera frames the monitors must score for a "pass".
+MIN_EXAMINED_SHARE = 0.8
+
+
+@dataclass(frozen=True)
+class Examination:
+    """How much of the drive the monitors actually looked at."""
+
+    #: Camera messages in the log, less those skipped on purpose to match the model's rate.
+    camera_frames: int
+    #: Frames at least one monitor scored.
+    scored_frames: int
+    #: What kept frames from being scored, one phrase each.
+    losses: list[str]
+
+    @property
+    def share(self) -> float:
+        return self.scored_frames / self.camera_frames if self.camera_frames else 0.0
+
+    @property
+    def enough(self) -> bool:
+        return self.scored_frames > 0 and self.share >= MIN_EXAMINED_SHARE
+
+    def sentence(self) -> str:
+        text = (
+            f"{self.scored_frames} of {self.camera_frames} camera frames examined "
+            f"({100 * self.share:.1f} %; a pass needs {100 * MIN_EXAMINED_SHARE:.0f} %)"
+        )
+        return text + (f": {', '.join(self.losses)}" if self.losses else "")
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "camera_frames": self.camera_frames,
+            "scored_frames": self.scored_frames,
+            "share": round(self.share, 6),
+            "required_share": MIN_EXAMINED_SHARE,
+            "enough": self.enough,
+            "losses": list(self.losses),
+            "text": self.sentence(),
+        }
+
+
 @dataclass
 class Analysis:
     path: Path
@@ -59,3 +101,26 @@ class Analysis:
     def t_s(self) -> npt.NDArray[np.float64]:
         stamps = self.plan.stamp_ns
         return (stamps - stamps[0]) / 1e9 if stamps.size else np.zeros(0)
+
+    def examination(self) -> Examination:
+        """How many of the log's camera frames the monitors scored, and what lost the rest."""
+        quality = self.plan.quality
+        scored = np.zeros(len(self.plan), dtype=bool)
+        for channel in self.monitors.values():
+            scored |= channel.scored
+        expected = max(quality.camera_messages - quality.resampled_away, len(self.plan))
+        counts = (
+            (quality.undecodable_frames, "undecodable"),
+            (quality.duplicate_stamps, "dropped for a repeated stamp"),
+            (quality.backwards_stamps, "dropped for a stamp going backwards"),
+            (quality.frames_without_command, "without a steering command"),
+        )
+        losses = [f"{count} {what}" for count, what in counts if count]
+        return Examination(expected, int(scored.sum()), losses)
+
+    def verdict(self) -> str:
+        """``incident`` when one was found; else ``pass`` only when enough was examined,
+        ``inconclusive`` when not: a drive nobody looked at is never called safe."""
+        if self.incidents:
+            return "incident"
+        return "pass" if self.examination().enough else "inconclusive"

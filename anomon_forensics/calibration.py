@@ -42,12 +42,14 @@ def _check_nominal(log: Path) -> None:
         raise UsageError(f"{log}: its .truth.json lists faults; calibrate on nominal drives only")
 
 
-def _scorer(record: dict[str, Any], device: str, drive: DriveOptions) -> Callable[[Path], Scored]:
+def _scorer(
+    record: dict[str, Any], device: str, drive: DriveOptions, path: Path
+) -> Callable[[Path], Scored]:
     """A function from a log to its :data:`Scored`: the monitors as ``analyze`` scores them
     alone, the baselines as ``evaluate`` does."""
     kind = str(record["kind"])
     if kind in ANALYSED:
-        found = from_record(record, device)
+        found = from_record(record, device, path)
         cfam, sfam = (found, None) if kind == "cfam" else (None, found)
         options = AnalyzeOptions(drive)
 
@@ -57,7 +59,7 @@ def _scorer(record: dict[str, Any], device: str, drive: DriveOptions) -> Callabl
             return result.deviation, result.curves, result.detail, analysis.frame_interval_ns
 
         return monitor
-    baseline = from_record(record)
+    baseline = from_record(record, path=path)
 
     def rival(log: Path) -> Scored:
         return baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns
@@ -90,7 +92,7 @@ def recalibrate(
     for log in logs:
         _check_nominal(log)
     kind = str(record["kind"])
-    score = _scorer(record, device, drive or DriveOptions())
+    score = _scorer(record, device, drive or DriveOptions(), Path(model))
     deviations, curves, details, intervals, used = [], [], [], [], []
     for number, log in enumerate(logs, start=1):
         deviation, curve, detail, interval_ns = score(log)

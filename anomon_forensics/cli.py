@@ -549,6 +549,18 @@ def _parse_window(window: str | None) -> tuple[int, int] | None:
     return k, n
 
 
+def _fail_on_verdicts(values: list[str]) -> set[str]:
+    from .errors import UsageError
+
+    verdicts = {v.strip() for value in values for v in value.split(",") if v.strip()}
+    unknown = verdicts - {"incident", "inconclusive"}
+    if unknown:
+        raise UsageError(
+            f"--fail-on takes incident and/or inconclusive, not {', '.join(sorted(unknown))}"
+        )
+    return verdicts
+
+
 @app.command("analyze")
 def analyze_command(
     logs: Annotated[list[Path], typer.Argument(help="Drives to analyse (one report each).")],
@@ -560,7 +572,12 @@ def analyze_command(
         Path | None, typer.Option("--sfam", help="SFAM model file (system monitor).")
     ] = None,
     fail_on: Annotated[
-        str | None, typer.Option("--fail-on", help="'incident': exit 1 when one is found.")
+        list[str] | None,
+        typer.Option(
+            "--fail-on",
+            help="Exit 1 on this verdict: incident, inconclusive (too little examined), or "
+            "both (repeat the option or give incident,inconclusive).",
+        ),
     ] = None,
     device: DeviceOption = "cpu",
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
@@ -588,12 +605,10 @@ def analyze_command(
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Score every frame with the monitors, find incidents and write the report."""
-    from .errors import UsageError
     from .pipeline import run_analysis
 
     with _user_errors():
-        if fail_on not in (None, "incident"):
-            raise UsageError(f"--fail-on takes 'incident', not {fail_on!r}")
+        failing = _fail_on_verdicts(fail_on or [])
         _check_device(device)
         summaries = run_analysis(
             logs,
@@ -613,7 +628,7 @@ def analyze_command(
     if as_json:
         payload = summaries[0] if len(summaries) == 1 else summaries
         typer.echo(json.dumps(payload, indent=2))
-    if fail_on == "incident" and any(s["verdict"] == "incident" for s in summaries):
+    if any(s["verdict"] in failing for s in summaries):
         raise typer.Exit(1)
 
 

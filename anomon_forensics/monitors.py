@@ -9,6 +9,7 @@ score a whole drive with ``score_drive``.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -21,7 +22,7 @@ from .detection.calibrate import stored_rule
 from .detection.triggers import TriggerRule
 from .drive import DriveOptions
 from .errors import UsageError
-from .models.checkpoint import load_model
+from .models.checkpoint import ModelFileError, load_model
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
 
@@ -54,17 +55,42 @@ ANALYSED = ("cfam", "sfam")
 BASELINES = ("regressor", "motion")
 
 
-def from_record(record: dict[str, Any], device: str = "cpu") -> Any:
-    """The monitor of ``record``'s kind."""
+def from_record(record: dict[str, Any], device: str = "cpu", path: Path | None = None) -> Any:
+    """The monitor of ``record``'s kind. A record with missing or malformed parts, weights
+    that do not fit its network's configuration, or a threshold that is not a finite number
+    is refused (:class:`ModelFileError` naming ``path``) before anything is scored."""
+    where = path if path is not None else Path("model")
     cls = REGISTRY[str(record["kind"])]
-    return cls(record, device) if record["kind"] in ANALYSED else cls(record)
+    try:
+        monitor = cls(record, device) if record["kind"] in ANALYSED else cls(record)
+        _check_thresholds(record)
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as err:
+        problem = f"damaged or incomplete model file ({_first_line(err)})"
+        raise ModelFileError(where, problem) from None
+    return monitor
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0][:200]}" if text else type(err).__name__
+
+
+def _check_thresholds(record: dict[str, Any]) -> None:
+    """Every threshold and trigger of the record is finite (a NaN one could never fire)."""
+    if not math.isfinite(float(record["threshold"])):
+        raise ValueError(f"threshold {record['threshold']} is not a finite number")
+    for channel, part in (record.get("detection") or {}).items():
+        if channel in ("deviation", "sensor"):
+            for name in ("cusum", "k-of-n"):
+                if name in part:
+                    TriggerRule.from_dict(part[name]["trigger"])
 
 
 def load_monitor(
     path: Path, kinds: str | tuple[str, ...] = tuple(REGISTRY), device: str = "cpu"
 ) -> Any:
     """Read the model file at ``path`` (refusing any kind but ``kinds``) and build its monitor."""
-    return from_record(load_model(path, kinds), device)
+    return from_record(load_model(path, kinds), device, path)
 
 
 def trigger(

@@ -161,10 +161,14 @@ def run_analysis(
     drive: DriveOptions | None = None,
     command: str = "anomon-forensics analyze",
     echo: Callable[[str], None] = print,
+    warn: Callable[[str], None] | None = None,
     live: bool | None = None,
 ) -> list[dict[str, Any]]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
-    ``out/<log name>/`` plus an ``out/index.html`` listing them). Returns the summaries."""
+    ``out/<log name>/`` plus an ``out/index.html`` listing them). Returns the summaries.
+    ``echo`` gets a line per log, ``warn`` (default: standard error) every warning."""
+    if warn is None:
+        warn = _to_stderr
     if not logs:
         raise UsageError("give at least one log to analyse")
     require_a_monitor(cfam_path, sfam_path)
@@ -218,10 +222,16 @@ def run_analysis(
             f"report in {target}"
         )
         for warning in analysis.warnings:
-            echo(f"warning: {warning}")
+            warn(f"warning: {warning}")
+        if not summary["examined"]["enough"]:
+            warn(f"warning: {log}: {summary['examined']['text']}")
     if len(logs) > 1:
         write_index(out, names, summaries)
     return summaries
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr)
 
 
 def _report_names(logs: list[Path]) -> list[str]:

@@ -3,6 +3,7 @@ each with the calibrated trigger of its model file and the command line's overri
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -33,6 +34,16 @@ class DetectionOptions:
     window: tuple[int, int] | None = None
     #: Trigger rule for every channel (None: each model's own, ``cusum`` for current files).
     trigger: str | None = None
+
+    def __post_init__(self) -> None:
+        given = (
+            ("--cfam-threshold", self.cfam_threshold),
+            ("--sfam-threshold", self.sfam_threshold),
+            ("--sensor-threshold", self.sensor_threshold),
+        )
+        for option, value in given:
+            if value is not None and not math.isfinite(value):
+                raise UsageError(f"{option} must be a finite number, not {value}")
 
     @property
     def rule_name(self) -> str | None:

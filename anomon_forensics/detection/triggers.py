@@ -157,10 +157,13 @@ class TriggerRule:
         if rule not in RULES:
             raise ValueError(f"unknown trigger rule {rule!r}")
         interval = values.get("interval_ns")
+        reference, level = float(values["reference"]), float(values.get("level", 0.0))
+        if not (math.isfinite(reference) and math.isfinite(level)):
+            raise ValueError(f"trigger levels {reference}, {level} are not finite numbers")
         return cls(
             rule=rule,
-            reference=float(values["reference"]),
-            level=float(values.get("level", 0.0)),
+            reference=reference,
+            level=level,
             k=int(values.get("k", 1)),
             n=int(values.get("n", 1)),
             interval_ns=None if interval is None else int(interval),

@@ -10,6 +10,7 @@ run never leaves a half report that looks whole.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -93,37 +94,52 @@ def build_summary(
             "trigger": [r.as_dict() for r in rules],
             "trigger_text": "; ".join(r.describe() for r in rules),
         }
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "tool_version": __version__,
-        "input": {
-            "path": str(path),
-            "name": path.name,
-            "format": source["format"],
-            "size_bytes": source["size_bytes"],
-            "sha256": source["sha256"],
-            "topics": {
-                "camera": selection.camera_topic,
-                "camera_type": selection.camera_type,
-                "steering": selection.steering_topic,
-                "steering_type": selection.steering_type,
-                "steering_field": selection.steering_field,
-                "time_source": selection.time_source,
+    return finite_json(
+        {
+            "schema_version": SCHEMA_VERSION,
+            "tool_version": __version__,
+            "input": {
+                "path": str(path),
+                "name": path.name,
+                "format": source["format"],
+                "size_bytes": source["size_bytes"],
+                "sha256": source["sha256"],
+                "topics": {
+                    "camera": selection.camera_topic,
+                    "camera_type": selection.camera_type,
+                    "steering": selection.steering_topic,
+                    "steering_type": selection.steering_type,
+                    "steering_field": selection.steering_field,
+                    "time_source": selection.time_source,
+                },
+                "start_ns": start,
+                "end_ns": end,
+                "duration_s": (end - start) / 1e9,
+                "frames": len(plan),
             },
-            "start_ns": start,
-            "end_ns": end,
-            "duration_s": (end - start) / 1e9,
-            "frames": len(plan),
-        },
-        "models": model_info,
-        "monitors": monitor_info,
-        "false_alarms": false_alarm_summary(expected_false_alarms(analysis.monitors)),
-        "incidents": [incident.as_dict() for incident in analysis.incidents],
-        "data_quality": plan.quality.as_dict(),
-        "warnings": analysis.warnings,
-        "verdict": "incident" if analysis.incidents else "pass",
-        "command": command,
-    }
+            "models": model_info,
+            "monitors": monitor_info,
+            "false_alarms": false_alarm_summary(expected_false_alarms(analysis.monitors)),
+            "incidents": [incident.as_dict() for incident in analysis.incidents],
+            "data_quality": plan.quality.as_dict(),
+            "warnings": analysis.warnings,
+            "examined": analysis.examination().as_dict(),
+            "verdict": analysis.verdict(),
+            "command": command,
+        }
+    )
+
+
+def finite_json(value: Any) -> Any:
+    """``value`` with every NaN or infinity replaced by None, so it is valid JSON (JSON has
+    no NaN) and a reader sees "unknown" rather than a number."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: finite_json(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(item) for item in value]
+    return value
 
 
 def false_alarm_summary(estimates: dict[str, FalseAlarmEstimate | None]) -> dict[str, Any]:
@@ -276,7 +292,7 @@ def write_report(
         figures = staging / "figures"
         figures.mkdir()
         summary = build_summary(analysis, source, models, command)
-        (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (staging / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         write_frames_csv(analysis, staging / "frames.csv")
         write_curves(analysis, staging / "curves.npz")
         _timeline(analysis, figures)
