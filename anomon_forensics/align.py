@@ -156,6 +156,8 @@ class DataQuality:
     nonfinite_commands: int = 0
     resampled_away: int = 0
     undecodable_frames: int = 0
+    #: Steering messages whose payload could not be decoded (skipped).
+    undecodable_commands: int = 0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -173,6 +175,7 @@ class DataQuality:
             "nonfinite_commands": self.nonfinite_commands,
             "resampled_away": self.resampled_away,
             "undecodable_frames": self.undecodable_frames,
+            "undecodable_commands": self.undecodable_commands,
         }
 
 

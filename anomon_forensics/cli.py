@@ -58,8 +58,15 @@ TimeSourceOption = Annotated[
 ]
 
 
+def _echo(text: str, err: bool = False, nl: bool = True) -> None:
+    """Print ``text`` with any control character from a log's names escaped."""
+    from .terminal import printable
+
+    typer.echo(printable(text), err=err, nl=nl)
+
+
 def _fail(message: str, code: int = 2) -> typer.Exit:
-    typer.echo(f"error: {message}", err=True)
+    _echo(f"error: {message}", err=True)
     return typer.Exit(code)
 
 
@@ -78,12 +85,12 @@ def _user_errors() -> Iterator[None]:
 
 def _warn(lines: list[str]) -> None:
     for line in lines:
-        typer.echo(f"warning: {line}", err=True)
+        _echo(f"warning: {line}", err=True)
 
 
 def _version(value: bool) -> None:
     if value:
-        typer.echo(f"anomon-forensics {__version__}")
+        _echo(f"anomon-forensics {__version__}")
         raise typer.Exit()
 
 
@@ -109,6 +116,14 @@ def inspect_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     time_source: TimeSourceOption = "header",
+    check: Annotated[
+        bool,
+        typer.Option(
+            "--check",
+            help="Also validate the container (MCAP: every chunk's and the data section's "
+            "CRC); exit 1 when it is damaged, saying where.",
+        ),
+    ] = False,
 ) -> None:
     """List every topic with type, count, rate and time span, and the camera/steering picks.
 
@@ -118,7 +133,7 @@ def inspect_command(
     from .inspection import alignment_summary, format_alignment, format_report, inspect_log
 
     with _user_errors():
-        report = inspect_log(log)
+        report = inspect_log(log, check=check)
         aligned = (
             alignment_summary(
                 log,
@@ -127,16 +142,24 @@ def inspect_command(
             if align
             else None
         )
-    _warn(report.warnings)
+    if not check:
+        _warn(report.warnings)
     if as_json:
         info = report.as_dict()
         if aligned is not None:
             info["alignment"] = aligned
-        typer.echo(json.dumps(info, indent=2))
+        _echo(json.dumps(info, indent=2))
     else:
-        typer.echo(format_report(report))
+        _echo(format_report(report))
         if aligned is not None:
-            typer.echo(format_alignment(aligned))
+            _echo(format_alignment(aligned))
+    if report.damage is not None:
+        for line in report.damage:
+            _echo(f"damage: {line}", err=True)
+        found = len(report.damage)
+        _echo(f"check: {f'damaged: {found} problem(s)' if found else 'no damage found'}", err=True)
+        if report.damage:
+            raise typer.Exit(1)
 
 
 @app.command("simulate")
@@ -225,7 +248,7 @@ def simulate_command(
         for f in truth["fault_intervals"]
     )
     log_name = truth["log"]
-    typer.echo(
+    _echo(
         f"wrote {out.parent / log_name} ({log_format}, {frames} frames, {seconds:g} s"
         f"{', ' + faults if faults else ', no fault'}) and {log_name}.truth.json"
     )
@@ -304,7 +327,7 @@ def train_cfam_command(
 
             raise UsageError(str(err)) from None
     losses = payload["provenance"]["final_losses"]
-    typer.echo(
+    _echo(
         f"wrote {out}: CFAM trained on {payload['provenance']['training_frames']} frames, "
         f"held-back median deviation {losses.get('val_median_deviation', float('nan')):.3f} "
         "of the steering range; calibrated on the held-back frames:"
@@ -394,7 +417,7 @@ def train_sfam_command(
         except ValueError as err:
             raise UsageError(str(err)) from None
     quality = payload["quality"]
-    typer.echo(
+    _echo(
         f"wrote {out}: SFAM trained on {payload['provenance']['training_sequences']} sequences, "
         f"held-back DSSIM {quality['held_back_dssim']:.4f} vs copy-last-frame "
         f"{quality['held_back_copy_last_dssim']:.4f}, spread across candidates "
@@ -442,7 +465,7 @@ def train_regressor_command(
             _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
     history = payload["provenance"]["history"]
-    typer.echo(
+    _echo(
         f"wrote {out}: steering regressor, held-back median residual "
         f"{history[-1]['val_median_deviation']:.3f} of the steering range"
     )
@@ -476,7 +499,7 @@ def train_motion_command(
             options,
             _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
-    typer.echo(
+    _echo(
         f"wrote {out}: image-motion baseline u = {payload['slope']:.4f} * shift + "
         f"{payload['intercept']:.4f}"
     )
@@ -511,10 +534,10 @@ def calibrate_command(
             window=window,
             device=device,
             drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
-            echo=lambda line: typer.echo(line, err=True),
+            echo=lambda line: _echo(line, err=True),
         )
     minutes = record["calibration"]["minutes"]
-    typer.echo(
+    _echo(
         f"wrote {out}: {record['kind'].upper()} calibrated for {false_alarms_per_hour:g} false "
         f"alarm(s) per hour on {minutes:.1f} min of nominal driving"
     )
@@ -528,11 +551,11 @@ def _echo_detection(record: dict[str, object]) -> None:
     from .detection.calibrate import stored_estimate
 
     for line in describe(record):  # type: ignore[arg-type]
-        typer.echo(f"  {line}")
+        _echo(f"  {line}")
     for channel in ("deviation", "sensor"):
         estimate = stored_estimate(record, channel)  # type: ignore[arg-type]
         if estimate is not None and not estimate.supported:
-            typer.echo(f"warning: {channel}: {estimate.note}", err=True)
+            _echo(f"warning: {channel}: {estimate.note}", err=True)
 
 
 def _parse_window(window: str | None) -> tuple[int, int] | None:
@@ -623,11 +646,11 @@ def analyze_command(
             trigger=trigger,
             drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
-            echo=lambda line: typer.echo(line, err=as_json),
+            echo=lambda line: _echo(line, err=as_json),
         )
     if as_json:
         payload = summaries[0] if len(summaries) == 1 else summaries
-        typer.echo(json.dumps(payload, indent=2))
+        _echo(json.dumps(payload, indent=2))
     if any(s["verdict"] in failing for s in summaries):
         raise typer.Exit(1)
 
@@ -675,7 +698,7 @@ def evaluate_command(
             _drive_options(camera_topic, steering_topic, steering_field, time_source),
         )
         evaluation = evaluate_drives(
-            drives, cfam, sfam, baselines, options, echo=lambda line: typer.echo(line, err=True)
+            drives, cfam, sfam, baselines, options, echo=lambda line: _echo(line, err=True)
         )
         _warn(
             [
@@ -684,8 +707,8 @@ def evaluate_command(
             ]
         )
         table = write_evaluation(evaluation, out, " ".join(["anomon-forensics", *sys.argv[1:]]))
-    typer.echo(table, nl=False)
-    typer.echo(f"tables and ROC plots in {out}", err=True)
+    _echo(table, nl=False)
+    _echo(f"tables and ROC plots in {out}", err=True)
 
 
 @app.command("demo")
@@ -704,7 +727,18 @@ def demo_command(
 
     with _user_errors():
         _check_device(device)
-        run_demo(out, train=train, device=device, echo=typer.echo)
+        run_demo(out, train=train, device=device, echo=_echo)
+
+
+def stop_cleanly_on_sigterm() -> None:
+    """Handle SIGTERM (a CI job cancelled, a container stopped) like Ctrl-C: the same
+    clean-up runs, staging folders and partial files are removed, and the exit is 130."""
+    import signal
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 def main() -> None:
@@ -712,15 +746,16 @@ def main() -> None:
     from .allocator import keep_freed_memory
 
     keep_freed_memory()
+    stop_cleanly_on_sigterm()
     try:
         code = app(standalone_mode=False)
     except typer.Abort:
-        typer.echo("error: aborted", err=True)
+        _echo("error: aborted", err=True)
         sys.exit(130)
     except Exception as err:
         # Usage errors of the (possibly vendored) click layer carry these two attributes.
         if hasattr(err, "format_message") and hasattr(err, "exit_code"):
-            typer.echo(f"error: {err.format_message()}", err=True)
+            _echo(f"error: {err.format_message()}", err=True)
             sys.exit(2)
         raise
     sys.exit(code if isinstance(code, int) else 0)

@@ -153,20 +153,23 @@ def build_plan(
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
     command_rows: list[tuple[int, float]] = []
-    camera_decoded = False
+    camera_failures: list[DecodeError] = []
+    bad_commands = 0
     for message in reader.messages([camera, steering]):
         if message.topic == camera:
             t = message.log_time_ns
             if need_camera_decode:
                 try:
                     t = _message_time(reader.decode(message), t, time_source)
-                except Exception as err:  # a corrupt message: use its log time
-                    if not camera_decoded:
-                        raise DecodeError(path, camera, f"cannot decode: {err}") from err
-                camera_decoded = True
+                except DecodeError as err:  # a damaged message: its log time stands in
+                    camera_failures.append(err)
             frame_rows.append((message.ordinal, t, message.log_time_ns))
         if message.topic == steering:
-            decoded = reader.decode(message)
+            try:
+                decoded = reader.decode(message)
+            except DecodeError:  # a damaged command: counted, and the one before holds
+                bad_commands += 1
+                continue
             try:
                 value = steering_value(decoded, field_path)
             except KeyError as err:
@@ -175,8 +178,11 @@ def build_plan(
             command_rows.append((_message_time(decoded, message.log_time_ns, time_source), value))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")
+    if len(camera_failures) == len(frame_rows):  # not one: the wrong type, not damage
+        raise camera_failures[0]
 
     quality = align.DataQuality(camera_messages=len(frame_rows))
+    quality.undecodable_commands = bad_commands
     frames = np.asarray(frame_rows, dtype=np.int64).reshape(-1, 3)
     ordinal, stamps, log_ns = frames[:, 0], frames[:, 1], frames[:, 2]
     quality.duplicate_stamps, quality.backwards_stamps = align.count_stamp_faults(stamps)
@@ -322,7 +328,7 @@ class Drive:
                 for target, buffer in buffers.items():
                     buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
                 picked.append(position)
-            except (ImageError, KeyError, ValueError):
+            except (ImageError, DecodeError, KeyError, ValueError):
                 plan.quality.undecodable_frames += 1
             position += 1
             if len(picked) == batch_size:

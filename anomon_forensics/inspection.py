@@ -11,6 +11,7 @@ if TYPE_CHECKING:
 
 from .errors import ForensicsError
 from .ingest import open_log, pick_camera, pick_steering, scan_topics
+from .ingest.check import container_damage
 from .ingest.topics import TopicStats, camera_candidates, steering_candidates
 
 
@@ -33,6 +34,8 @@ class LogReport:
     camera: RolePick
     steering: RolePick
     warnings: list[str] = field(default_factory=list)
+    #: With ``--check``: every piece of damage found (empty: none); None when not checked.
+    damage: list[str] | None = None
 
     @property
     def start_ns(self) -> int | None:
@@ -70,6 +73,7 @@ class LogReport:
             "camera": vars(self.camera),
             "steering": vars(self.steering),
             "warnings": self.warnings,
+            **({} if self.damage is None else {"damage": self.damage}),
         }
 
 
@@ -79,12 +83,14 @@ def _size(path: Path) -> int:
     return path.stat().st_size
 
 
-def inspect_log(path: Path) -> LogReport:
-    """Scan a log once and describe it."""
+def inspect_log(path: Path, check: bool = False) -> LogReport:
+    """Scan a log once and describe it; with ``check``, also validate the container
+    (:mod:`ingest.check`) and list what is damaged in ``damage``."""
     with open_log(path) as reader:
         topics = scan_topics(reader)
         warnings = list(reader.warnings)
         format_name = reader.format_name
+    damage = [*warnings, *container_damage(path)] if check else None
     types = {t.topic: t.msgtype for t in topics}
     try:
         camera = RolePick(pick_camera(path, types, None), camera_candidates(types))
@@ -95,7 +101,7 @@ def inspect_log(path: Path) -> LogReport:
         steering = RolePick(topic, steering_candidates(types), field=field_path)
     except ForensicsError as err:
         steering = RolePick(None, steering_candidates(types), str(err))
-    return LogReport(path, format_name, _size(path), topics, camera, steering, warnings)
+    return LogReport(path, format_name, _size(path), topics, camera, steering, warnings, damage)
 
 
 def format_report(report: LogReport) -> str:

@@ -36,6 +36,7 @@ from .report.render import write_report
 from .scoring.drive_pass import frame_interval, score_drive, sfam_stride
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
+from .terminal import printable
 
 FORMAT_NAMES = {"mcap": "MCAP", "ros1": "ROS 1 bag", "ros2": "ROS 2 bag", "ros2-file": "ROS 2 bag"}
 
@@ -90,7 +91,8 @@ def analyze_drive(
                 _check_range(path, plan, name, monitor.scale.low, monitor.scale.high)
         timings: dict[str, float] = {}
         scores = score_drive(drive, cfam, sfam, options.batch_size, on_batch, timings)
-        analysis = Analysis(path, plan, {}, [], None, drive.warnings, resample, stride, timings)
+        warnings = [*drive.warnings, *_damage_warnings(path, plan)]
+        analysis = Analysis(path, plan, {}, [], None, warnings, resample, stride, timings)
         interval = analysis.frame_interval_ns
         analysis.monitors = {
             name: deviation_channel(s, detection, interval) for name, s in scores.items()
@@ -102,6 +104,15 @@ def analyze_drive(
             analysis.evidence = gather_evidence(drive, analysis.incidents, sfam, stride)
             timings["evidence"] = time.perf_counter() - started
     return analysis
+
+
+def _damage_warnings(path: Path, plan: FramePlan) -> list[str]:
+    quality = plan.quality
+    counts = (
+        (quality.undecodable_frames, "camera frames could not be decoded"),
+        (quality.undecodable_commands, "steering messages could not be decoded"),
+    )
+    return [f"{path}: {count} {what} and were skipped" for count, what in counts if count]
 
 
 def describe_source(path: Path) -> dict[str, Any]:
@@ -231,7 +242,7 @@ def run_analysis(
 
 
 def _to_stderr(line: str) -> None:
-    print(line, file=sys.stderr)
+    print(printable(line), file=sys.stderr)
 
 
 def _report_names(logs: list[Path]) -> list[str]:

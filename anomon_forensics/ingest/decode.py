@@ -150,6 +150,8 @@ def raw_to_rgb(message: Any) -> np.ndarray:
         return cv2.cvtColor(np.ascontiguousarray(rows[:, :width]), cv2.COLOR_GRAY2RGB)
     if encoding.startswith("bayer_") and encoding[:10] in _BAYER:
         return cv2.cvtColor(np.ascontiguousarray(rows[:, :width]), _BAYER[encoding[:10]])
+    if encoding.startswith(("yuv422", "uyvy", "yuyv")) and width % 2:
+        raise ImageError(f"a {encoding} image needs an even width, not {width}")
     if encoding in ("yuv422", "uyvy"):
         pixels = rows[:, : width * 2].reshape(height, width, 2)
         return cv2.cvtColor(np.ascontiguousarray(pixels), cv2.COLOR_YUV2RGB_UYVY)
@@ -213,9 +215,13 @@ class ImageDecoder:
 
     def decode(self, message: Any, msgtype: str) -> np.ndarray:
         """The image as ``(H, W, 3)`` uint8 RGB at the decoder's size."""
-        if normalize_type(msgtype) in COMPRESSED_IMAGE_TYPES:
-            return self.decode_compressed(message)
-        return self._fit(raw_to_rgb(message))
+        try:
+            if normalize_type(msgtype) in COMPRESSED_IMAGE_TYPES:
+                return self.decode_compressed(message)
+            return self._fit(raw_to_rgb(message))
+        except cv2.error as err:  # e.g. a colour conversion the image's layout cannot take
+            problem = str(err).strip().splitlines()[-1]
+            raise ImageError(f"cannot convert the image: {problem}") from None
 
     def _fit(self, rgb: np.ndarray) -> np.ndarray:
         width, height = self.size

@@ -2,23 +2,25 @@
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Callable, Collection, Iterator
+from contextlib import redirect_stderr
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 from mcap.decoder import DecoderFactory
-from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from anomon_forensics.errors import LogOpenError, describe_exception
+from anomon_forensics.errors import DecodeError, LogOpenError, describe_exception
 
 from .base import RawMessage
+from .mcap_chunks import indexed_messages
 
 
 class JsonDecoderFactory(DecoderFactory):  # type: ignore[misc]
@@ -35,9 +37,10 @@ class JsonDecoderFactory(DecoderFactory):  # type: ignore[misc]
 class McapLog:
     """An MCAP file.
 
-    With a summary section the reader seeks chunk by chunk in log-time order. Without one
-    (a recording cut off before its footer) it reads the file front to back and stops at the
-    first damaged record, recording in ``warnings`` where it stopped.
+    With a summary section the reader seeks chunk by chunk in log-time order, checks each
+    chunk's CRC and skips (with a warning naming it) every chunk that is damaged. Without one
+    (a recording cut off before its footer) it reads the file front to back, checking CRCs,
+    and stops at the first damaged record, recording in ``warnings`` where it stopped.
     """
 
     format_name = "mcap"
@@ -46,6 +49,7 @@ class McapLog:
         self.path = path
         self.warnings: list[str] = []
         self._stream: IO[bytes] = path.open("rb")
+        self._size = path.stat().st_size
         self._factories: list[DecoderFactory] = [
             Ros2DecoderFactory(),
             Ros1DecoderFactory(),
@@ -55,7 +59,8 @@ class McapLog:
         self._channels: dict[int, tuple[Channel, Schema | None]] = {}
         self._topic_types: dict[str, str] | None = None
         try:
-            self._summary: Summary | None = SeekingReader(self._stream).get_summary()
+            reader = SeekingReader(self._stream, record_size_limit=self._size)
+            self._summary: Summary | None = reader.get_summary()
         except Exception:  # a damaged footer or summary: fall back to a linear read
             self._summary = None
         if self._summary is not None and not self._summary.chunk_indexes:
@@ -99,40 +104,52 @@ class McapLog:
         last_time: int | None = None
         try:
             if self._summary is not None:
-                records = SeekingReader(self._stream).iter_messages(
-                    topics=wanted, log_time_order=True
+                records = indexed_messages(
+                    self._stream, self._summary, wanted, self._size, self._warn
                 )
             else:
-                records = NonSeekingReader(self._stream).iter_messages(
-                    topics=wanted, log_time_order=False
-                )
+                records = NonSeekingReader(
+                    self._stream, validate_crcs=True, record_size_limit=self._size
+                ).iter_messages(topics=wanted, log_time_order=False)
             for schema, channel, record in records:
                 self._channels.setdefault(channel.id, (channel, schema))
                 count += 1
                 last_time = record.log_time
                 yield channel, schema, record
-        except (McapError, EOFError, ValueError, KeyError, OSError, RuntimeError) as err:
+        except Exception as err:  # damage met by the library's record parsers, of any kind
             where = f"after {count} messages" + (
                 f" (log time {last_time} ns)" if last_time is not None else ""
             )
-            self.warnings.append(f"{self.path}: reading stopped {where}: {describe_exception(err)}")
+            self._warn(f"reading stopped {where}: {describe_exception(err)}")
+
+    def _warn(self, text: str) -> None:
+        self.warnings.append(f"{self.path}: {text}")
 
     def decode(self, message: RawMessage) -> Any:
         decoder = self._decoders.get(message.channel)
         if decoder is None:
-            channel, schema = self._channels[message.channel]
-            for factory in self._factories:
-                decoder = factory.decoder_for(channel.message_encoding, schema)
-                if decoder is not None:
-                    break
-            if decoder is None:
-                raise LogOpenError(
-                    self.path,
-                    f"topic {channel.topic}: no decoder for message encoding "
-                    f"{channel.message_encoding!r}",
-                )
+            decoder = self._decoder_for(message)
             self._decoders[message.channel] = decoder
-        return decoder(bytes(message.data))
+        try:
+            return decoder(bytes(message.data))
+        except Exception as err:  # a damaged payload, whatever the decoder makes of it
+            raise DecodeError(self.path, message.topic, describe_exception(err)) from None
+
+    def _decoder_for(self, message: RawMessage) -> Callable[[bytes], Any]:
+        channel, schema = self._channels[message.channel]
+        for factory in self._factories:
+            try:  # the ROS 2 schema parser prints its complaints: they go in the error
+                with redirect_stderr(io.StringIO()):
+                    decoder = factory.decoder_for(channel.message_encoding, schema)
+            except Exception as err:  # a damaged schema record
+                problem = f"cannot read its schema: {describe_exception(err)}"
+                raise DecodeError(self.path, channel.topic, problem) from None
+            if decoder is not None:
+                return decoder
+        raise LogOpenError(
+            self.path,
+            f"topic {channel.topic}: no decoder for message encoding {channel.message_encoding!r}",
+        )
 
     def close(self) -> None:
         self._stream.close()

@@ -13,7 +13,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
-from anomon_forensics.errors import LogOpenError, describe_exception
+from anomon_forensics.errors import DecodeError, LogOpenError, describe_exception
 
 from .base import RawMessage
 
@@ -111,7 +111,10 @@ class RosbagsLog:
 
     def decode(self, message: RawMessage) -> Any:
         connection = self._connections[message.channel]
-        return self._reader.deserialize(bytes(message.data), connection.msgtype)
+        try:
+            return self._reader.deserialize(bytes(message.data), connection.msgtype)
+        except Exception as err:  # a damaged payload, whatever the deserializer makes of it
+            raise DecodeError(self.path, message.topic, describe_exception(err)) from None
 
     def close(self) -> None:
         self._reader.close()

@@ -1,0 +1,92 @@
+"""An indexed MCAP read chunk by chunk, each chunk's CRC checked, a damaged chunk skipped.
+
+The ``mcap`` library's seeking reader stops at the first chunk that fails to decompress and
+does not check CRCs unless asked, and then stops at the first mismatch too. A forensic read
+wants the opposite: every chunk that is intact, in log-time order, and a warning naming each
+one that is not (its byte offset and log-time span), so a single damaged chunk costs only
+its own messages. Records are parsed by the library (``Chunk.read``, ``breakup_chunk``);
+only the order in which chunks are visited and what happens on damage is ours.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable, Collection, Iterator
+from typing import IO
+
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
+from mcap.stream_reader import breakup_chunk
+from mcap.summary import Summary
+
+from anomon_forensics.errors import describe_exception
+
+Record = tuple[Schema | None, Channel, Message]
+#: Opcode byte and record length that precede a chunk record's body.
+RECORD_PREFIX = 1 + 8
+
+
+def indexed_messages(
+    stream: IO[bytes],
+    summary: Summary,
+    topics: Collection[str] | None,
+    file_size: int,
+    warn: Callable[[str], None],
+) -> Iterator[Record]:
+    """The messages of ``topics`` (all when None) in log-time order, from every chunk the
+    summary indexes that reads back intact; ``warn`` hears of every chunk that does not."""
+    wanted = None if topics is None else set(topics)
+    chunks = sorted(
+        summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)
+    )
+    pending: list[tuple[int, int, int, Record]] = []
+    loaded = 0
+    while loaded < len(chunks) or pending:
+        while loaded < len(chunks) and (
+            not pending or chunks[loaded].message_start_time <= pending[0][0]
+        ):
+            found = _chunk_messages(stream, chunks[loaded], summary, file_size, warn)
+            for index, record in enumerate(found):
+                _, channel, message = record
+                if wanted is None or channel.topic in wanted:
+                    key = (message.log_time, chunks[loaded].chunk_start_offset, index, record)
+                    heapq.heappush(pending, key)
+            loaded += 1
+        if pending:
+            yield heapq.heappop(pending)[3]
+
+
+def _chunk_messages(
+    stream: IO[bytes],
+    index: ChunkIndex,
+    summary: Summary,
+    file_size: int,
+    warn: Callable[[str], None],
+) -> list[Record]:
+    """The messages of one chunk, or none (with a warning) when it is damaged."""
+    where = (
+        f"chunk at byte {index.chunk_start_offset} (log time {index.message_start_time}.."
+        f"{index.message_end_time} ns)"
+    )
+    if index.chunk_start_offset + index.chunk_length > file_size:
+        warn(f"{where} lies past the end of the file (cut short?); its messages were skipped")
+        return []
+    try:
+        stream.seek(index.chunk_start_offset + RECORD_PREFIX)
+        chunk = Chunk.read(ReadDataStream(stream))
+        records = breakup_chunk(chunk, validate_crc=True)
+    except Exception as err:  # any damage inside a chunk: decompression, CRC, record layout
+        warn(f"{where} is damaged ({describe_exception(err)}); its messages were skipped")
+        return []
+    out: list[Record] = []
+    unknown = 0
+    for record in records:
+        if isinstance(record, Message):
+            channel = summary.channels.get(record.channel_id)
+            if channel is None:
+                unknown += 1
+                continue
+            out.append((summary.schemas.get(channel.schema_id), channel, record))
+    if unknown:
+        warn(f"{where}: {unknown} messages of channels the summary does not list were skipped")
+    return out
