@@ -80,7 +80,7 @@ class LogWriter:
     - ``ros1``: a ROS 1 ``.bag`` (rosbags);
     - ``ros2`` / ``ros2-mcap``: a ROS 2 bag folder with sqlite3 / mcap storage (rosbags).
 
-    ``chunk_size`` (bytes) applies to the MCAP formats.
+    ``chunk_size`` (bytes) applies to the MCAP formats and to ROS 1 bags.
     """
 
     def __init__(
@@ -106,6 +106,7 @@ class LogWriter:
             self._mcap.start(profile="ros1", library="anomon-forensics")
         elif fmt == "ros1":
             self._bag1 = Bag1Writer(self.path)
+            self._bag1.chunk_threshold = chunk_size
             self._bag1.open()
         else:
             plugin = StoragePlugin.MCAP if fmt == "ros2-mcap" else StoragePlugin.SQLITE3

@@ -221,3 +221,34 @@ def test_fuzzed_logs_give_a_result_or_one_line_never_a_traceback(
             assert all(line.startswith(("warning: ", "error: ")) for line in lines), stderr
             assert sum(line.startswith("error: ") for line in lines) == (code == 2), stderr
         assert hashlib.sha256(log.read_bytes()).hexdigest() == digest
+
+
+def _bag_with_header_field_zeroed(bag: bytes, field: bytes, width: int) -> bytes:
+    at = bag.index(field + b"=") + len(field) + 1
+    return bag[:at] + bytes(width) + bag[at + width :]
+
+
+@pytest.mark.parametrize("damage", ["never closed", "cut short", "no chunks in header"])
+def test_a_bag_without_a_usable_index_is_recovered_in_memory(
+    drives: dict[str, Path], tiny_monitors: dict[str, Path], tmp_path: Path, damage: str
+) -> None:
+    bag = drives["ros1"].read_bytes()
+    if damage == "never closed":
+        data = _bag_with_header_field_zeroed(bag, b"index_pos", 8)
+    elif damage == "no chunks in header":
+        data = _bag_with_header_field_zeroed(bag, b"chunk_count", 4)
+    else:
+        data = bag[: int(len(bag) * 0.7)]
+    log = tmp_path / "damaged.bag"
+    log.write_bytes(data)
+    whole = json.loads(run("inspect", str(drives["ros1"]), "--json")[1])["messages"]
+    code, stdout, stderr = run("inspect", str(log), "--json")
+    assert code == 0, stderr
+    assert "recovered in memory" in stderr
+    read = json.loads(stdout)["messages"]
+    assert read == whole if damage != "cut short" else 0.5 * whole < read < whole
+    code, _, stderr = run("inspect", str(log), "--check")
+    assert code == 1
+    code, _, stderr = analyze(log, tmp_path / "r", tiny_monitors["cfam"])
+    assert code == 0, stderr
+    assert log.read_bytes() == data

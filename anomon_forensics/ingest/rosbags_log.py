@@ -16,6 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 from anomon_forensics.errors import DecodeError, LogOpenError, describe_exception
 
 from .base import RawMessage
+from .ros1_recover import RecoveringReader
 
 
 class RosbagsLog:
@@ -37,13 +38,20 @@ class RosbagsLog:
             self._alias_dir = tempfile.TemporaryDirectory(prefix="anomon-")
             source = Path(self._alias_dir.name) / "log.bag"
             source.symlink_to(path.resolve())
+        self._open_warnings: list[str] = []
         try:
             self._reader = AnyReader([source], default_typestore=get_typestore(Stores.LATEST))
+            if not self._reader.is2:  # a bag with a missing or damaged index is recovered
+                self._reader.readers = [RecoveringReader(source)]
             self._reader.open()
         except Exception as err:  # rosbags raises several unrelated types for damaged bags
             raise LogOpenError(
                 path, f"cannot read as a {format_name}: {describe_exception(err)}"
             ) from err
+        for bag in self._reader.readers:
+            if isinstance(bag, RecoveringReader) and bag.recovered:
+                self._open_warnings.append(f"{path}: {bag.recovered}")
+        self.warnings = list(self._open_warnings)
         self._connections: dict[int, Connection] = dict(enumerate(self._reader.connections))
         self._index_of = {id(c): i for i, c in self._connections.items()}
 
@@ -51,7 +59,7 @@ class RosbagsLog:
         return {c.topic: c.msgtype for c in self._connections.values()}
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
-        self.warnings.clear()
+        self.warnings[:] = self._open_warnings
         wanted = [c for c in self._connections.values() if topics is None or c.topic in topics]
         if not wanted:
             return
