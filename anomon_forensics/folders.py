@@ -16,6 +16,7 @@ import os
 import shutil
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
+from glob import escape as glob_escape
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ def atomic_file(target: Path) -> Iterator[Path]:
     """A temporary path beside ``target`` to write; renamed onto ``target`` when the block
     completes, removed when it fails."""
     target = Path(target)
+    remove_dead_partials(target)
     tmp = partial_name(target)
     try:
         yield tmp
@@ -46,10 +48,30 @@ def atomic_file(target: Path) -> Iterator[Path]:
 
 def staging_for(out: Path) -> Path:
     """An empty staging folder beside ``out`` (same file system, so the rename is atomic)."""
+    remove_dead_partials(out)
     staging = partial_name(out)
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     return staging
+
+
+def remove_dead_partials(target: Path) -> None:
+    """Remove ``target``'s temporary files or folders left by runs that were killed (their
+    process is gone); a live run's are left alone."""
+    prefix = f".{target.name}.partial-"
+    if not target.parent.is_dir():
+        return
+    for entry in target.parent.glob(f"{glob_escape(prefix)}*"):
+        try:
+            pid = int(entry.name[len(prefix) :])
+        except ValueError:
+            continue
+        if _pid_alive(pid) or entry.is_symlink():
+            continue
+        if entry.is_dir():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
 
 
 def _read_manifest(folder: Path) -> dict[str, Any] | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
@@ -12,11 +13,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from anomon_forensics import folders
 from anomon_forensics.cli import app
 from anomon_forensics.errors import UsageError
 from anomon_forensics.folders import (
     MANIFEST,
     STAGING_PREFIX,
+    atomic_file,
     check_output_folder,
     owned_files,
     writing_folder,
@@ -251,3 +254,54 @@ def test_a_fifo_is_refused_at_once(tiny_monitors: dict[str, Path], tmp_path: Pat
     code, stderr = analyze(tiny_monitors, [fifo], tmp_path / "r")
     assert code == 2
     assert "not a regular file" in stderr
+
+
+def _dead_pid() -> int:
+    done = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    )
+    return int(done.stdout)
+
+
+def test_a_killed_runs_partial_file_beside_a_target_is_removed(tmp_path: Path) -> None:
+    target = tmp_path / "cfam.pt"
+    dead = tmp_path / f".cfam.pt.partial-{_dead_pid()}"
+    dead.write_text("half a model")
+    live = tmp_path / f".cfam.pt.partial-{os.getppid()}"
+    live.write_text("another run, still going")
+    other = tmp_path / ".sfam.pt.partial-1x"
+    other.write_text("not a partial of ours")
+    with atomic_file(target) as tmp:
+        tmp.write_text("model")
+    assert target.read_text() == "model"
+    assert not dead.exists()
+    assert live.exists()
+    assert other.exists()
+
+
+def test_the_current_folder_can_be_the_output(
+    tiny_monitors: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    code, stderr = analyze(tiny_monitors, [tiny_monitors["faulty"]], Path("."))
+    assert code == 0, stderr
+    assert (here / "summary.json").is_file()
+    assert (here / MANIFEST).is_file()
+
+
+def test_a_full_disk_is_one_line_naming_the_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full(src: object, dst: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+
+    monkeypatch.setattr(folders.os, "replace", full)
+    out = tmp_path / "r"
+    with pytest.raises(UsageError, match="No space left on device") as caught:
+        publish(out, {"summary.json": "1"})
+    assert str(out) in str(caught.value)
