@@ -80,4 +80,8 @@ class UsageError(ForensicsError):
 def describe_exception(err: BaseException) -> str:
     """``Type: first line of the message``, for errors raised inside the log libraries."""
     lines = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
+    if lines:
+        return f"{type(err).__name__}: {lines[0]}"
+    if isinstance(err, AssertionError):  # a library's internal check on a damaged record
+        return "a record that does not hold together (AssertionError)"
+    return type(err).__name__
