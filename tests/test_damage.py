@@ -252,3 +252,20 @@ def test_a_bag_without_a_usable_index_is_recovered_in_memory(
     code, _, stderr = analyze(log, tmp_path / "r", tiny_monitors["cfam"])
     assert code == 0, stderr
     assert log.read_bytes() == data
+
+
+def test_a_summary_that_fails_its_crc_is_not_trusted(
+    drives: dict[str, Path], tmp_path: Path
+) -> None:
+    data = bytearray(drives["mcap"].read_bytes())
+    footer = data[-8 - 29 : -8]
+    summary_start = int.from_bytes(footer[9:17], "little")
+    for at in range(summary_start + 40, len(data) - 8 - 29, 97):  # spoil the schemas' copies
+        data[at] ^= 0x20
+    log = tmp_path / "summary.mcap"
+    log.write_bytes(bytes(data))
+    whole = json.loads(run("inspect", str(drives["mcap"]), "--json")[1])["messages"]
+    code, stdout, stderr = run("inspect", str(log), "--json")
+    assert code == 0, stderr
+    assert "summary section fails its CRC" in stderr
+    assert json.loads(stdout)["messages"] == whole

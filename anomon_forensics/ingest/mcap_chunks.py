@@ -11,12 +11,13 @@ only the order in which chunks are visited and what happens on damage is ours.
 from __future__ import annotations
 
 import heapq
+import zlib
 from collections.abc import Callable, Collection, Iterator
 from typing import IO
 
 from mcap.data_stream import ReadDataStream
-from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.summary import Summary
 
 from anomon_forensics.errors import describe_exception
@@ -24,6 +25,25 @@ from anomon_forensics.errors import describe_exception
 Record = tuple[Schema | None, Channel, Message]
 #: Opcode byte and record length that precede a chunk record's body.
 RECORD_PREFIX = 1 + 8
+
+
+#: Footer record (opcode, length, two offsets, CRC) and the closing magic.
+FOOTER_SIZE, MAGIC_SIZE = 1 + 8 + 8 + 8 + 4, 8
+
+
+def summary_crc_ok(stream: IO[bytes], file_size: int) -> bool:
+    """Whether the summary section matches the CRC its footer gives (True when the writer
+    stored none). The CRC runs over the summary and the footer up to the CRC field."""
+    footer_at = file_size - FOOTER_SIZE - MAGIC_SIZE
+    stream.seek(footer_at)
+    footer = next(StreamReader(stream, skip_magic=True, record_size_limit=file_size).records)
+    if not isinstance(footer, Footer) or footer.summary_crc == 0 or footer.summary_start == 0:
+        return True
+    if not 0 < footer.summary_start <= footer_at:
+        return False
+    stream.seek(footer.summary_start)
+    covered = stream.read(footer_at + FOOTER_SIZE - 4 - footer.summary_start)
+    return zlib.crc32(covered) == footer.summary_crc
 
 
 def indexed_messages(

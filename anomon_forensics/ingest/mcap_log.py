@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from anomon_forensics.errors import DecodeError, LogOpenError, describe_exception
 
 from .base import RawMessage
-from .mcap_chunks import indexed_messages
+from .mcap_chunks import indexed_messages, summary_crc_ok
 
 
 class JsonDecoderFactory(DecoderFactory):  # type: ignore[misc]
@@ -58,11 +58,17 @@ class McapLog:
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
         self._channels: dict[int, tuple[Channel, Schema | None]] = {}
         self._topic_types: dict[str, str] | None = None
+        self._summary: Summary | None = None
         try:
-            reader = SeekingReader(self._stream, record_size_limit=self._size)
-            self._summary: Summary | None = reader.get_summary()
-        except Exception:  # a damaged footer or summary: fall back to a linear read
+            if summary_crc_ok(self._stream, self._size):
+                self._stream.seek(0)  # the reader checks the magic where the stream stands
+                reader = SeekingReader(self._stream, record_size_limit=self._size)
+                self._summary = reader.get_summary()
+            else:
+                self._warn("its summary section fails its CRC; read front to back instead")
+        except Exception:  # a damaged or missing footer or summary: fall back to a linear read
             self._summary = None
+        self._open_warnings = list(self.warnings)
         if self._summary is not None and not self._summary.chunk_indexes:
             self._summary = None  # unchunked: the seeking reader would sort all of it in memory
         if self._summary is not None:
@@ -97,7 +103,7 @@ class McapLog:
     def _iter_records(
         self, topics: Collection[str] | None
     ) -> Iterator[tuple[Channel, Schema | None, Message]]:
-        self.warnings.clear()
+        self.warnings[:] = self._open_warnings
         self._stream.seek(0)
         wanted = list(topics) if topics is not None else None
         count = 0
