@@ -28,6 +28,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 LogPath = Annotated[
@@ -254,7 +255,11 @@ def simulate_command(
     )
 
 
-train_app = typer.Typer(help="Train a monitor on nominal drives.", no_args_is_help=True)
+train_app = typer.Typer(
+    help="Train a monitor on nominal drives.",
+    no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 app.add_typer(train_app, name="train")
 
 DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
@@ -603,7 +608,9 @@ def analyze_command(
         ),
     ] = None,
     device: DeviceOption = "cpu",
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print a list of the summaries as JSON.")
+    ] = False,
     cfam_threshold: Annotated[
         float | None, typer.Option("--cfam-threshold", help="Override the CFAM threshold.")
     ] = None,
@@ -626,14 +633,32 @@ def analyze_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     time_source: TimeSourceOption = "header",
+    junit: Annotated[
+        Path | None,
+        typer.Option("--junit", help="Write a JUnit XML file: a test case per log."),
+    ] = None,
+    keep_going: Annotated[
+        bool,
+        typer.Option(
+            "--keep-going",
+            help="Record a log that cannot be analysed and go on with the others (exit 2 at "
+            "the end).",
+        ),
+    ] = False,
 ) -> None:
     """Score every frame with the monitors, find incidents and write the report."""
-    from .pipeline import run_analysis
+    import os
+
+    from .ci_outputs import check_junit_target, github_annotations, write_junit
+    from .folders import output_errors
+    from .pipeline import analyze_logs
 
     with _user_errors():
         failing = _fail_on_verdicts(fail_on or [])
         _check_device(device)
-        summaries = run_analysis(
+        if junit is not None:
+            check_junit_target(junit)
+        results = analyze_logs(
             logs,
             out,
             cfam_model,
@@ -647,11 +672,20 @@ def analyze_command(
             drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: _echo(line, err=as_json),
+            warn=lambda line: _echo(line, err=True),
+            keep_going=keep_going,
         )
-    if as_json:
-        payload = summaries[0] if len(summaries) == 1 else summaries
-        _echo(json.dumps(payload, indent=2))
-    if any(s["verdict"] in failing for s in summaries):
+        if junit is not None:
+            with output_errors(junit):
+                write_junit(junit, results, failing)
+    if os.environ.get("GITHUB_ACTIONS") == "true":
+        for line in github_annotations(results):
+            _echo(line, err=True)
+    if as_json:  # one shape however many logs: a list of summaries
+        _echo(json.dumps([result.as_record() for result in results], indent=2))
+    if any(result.verdict == "error" for result in results):
+        raise typer.Exit(2)
+    if any(result.verdict in failing for result in results):
         raise typer.Exit(1)
 
 

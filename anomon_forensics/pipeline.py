@@ -22,10 +22,11 @@ from typing import Any
 import numpy as np
 
 from .analysis import Analysis, AnalyzeOptions
+from .ci_outputs import DriveResult
 from .detection.channels import DetectionOptions, check_rule_name, deviation_channel, sensor_channel
 from .detection.incidents import find_incidents
 from .drive import DriveOptions, FramePlan, open_drive
-from .errors import UsageError
+from .errors import ForensicsError, UsageError
 from .evidence import gather_evidence
 from .folders import check_output_folder, claim_folder
 from .hashing import path_sha256
@@ -162,6 +163,20 @@ def run_analysis(
     out: Path,
     cfam_path: Path | None,
     sfam_path: Path | None,
+    **options: Any,
+) -> list[dict[str, Any]]:
+    """:func:`analyze_logs`, returning each log's summary (or, with ``keep_going``, the
+    record of why it failed)."""
+    return [
+        result.as_record() for result in analyze_logs(logs, out, cfam_path, sfam_path, **options)
+    ]
+
+
+def analyze_logs(
+    logs: list[Path],
+    out: Path,
+    cfam_path: Path | None,
+    sfam_path: Path | None,
     *,
     device: str = "cpu",
     window: tuple[int, int] | None = None,
@@ -174,10 +189,13 @@ def run_analysis(
     echo: Callable[[str], None] = print,
     warn: Callable[[str], None] | None = None,
     live: bool | None = None,
-) -> list[dict[str, Any]]:
+    keep_going: bool = False,
+) -> list[DriveResult]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
-    ``out/<log name>/`` plus an ``out/index.html`` listing them). Returns the summaries.
-    ``echo`` gets a line per log, ``warn`` (default: standard error) every warning."""
+    ``out/<log name>/`` plus an ``out/index.html`` listing them). Every log, model and output
+    folder is checked before the first frame is scored. ``echo`` gets a line per log, ``warn``
+    (default: standard error) every warning. With ``keep_going`` a log that cannot be read or
+    analysed is recorded (its one-line error) and the others go on; without, it stops the run."""
     if warn is None:
         warn = _to_stderr
     if not logs:
@@ -199,8 +217,14 @@ def run_analysis(
         trigger=trigger,
     )
     options = AnalyzeOptions(drive or DriveOptions(), detection)
+    unreadable: dict[Path, str] = {}
     for log in logs:
-        sniff_format(log)  # a missing or unreadable log fails before the first is scored
+        try:
+            sniff_format(log)  # a missing or unreadable log fails before the first is scored
+        except ForensicsError as err:
+            if not keep_going:
+                raise
+            unreadable[log] = str(err)
     names = _report_names(logs)
     targets = [out] if len(logs) == 1 else [out / name for name in names]
     for target in {out, *targets}:
@@ -209,36 +233,66 @@ def run_analysis(
         claim_folder(out, "index")
     if live is None:
         live = sys.stderr.isatty() and not os.environ.get("CI")
-    summaries = []
+    results: list[DriveResult] = []
     for log, target in zip(logs, targets, strict=True):
-        update, stop = _progress_printer(log.name, live)
-        started = time.perf_counter()
+        if log in unreadable:
+            results.append(DriveResult(log, None, error=unreadable[log]))
+            warn(f"error: {unreadable[log]} (skipped; --keep-going)")
+            continue
         try:
-            analysis = analyze_drive(log, cfam, sfam, options, update, evidence=True)
-        finally:
-            stop()
-        seconds = time.perf_counter() - started
-        summary = write_report(analysis, target, describe_source(log), models, command)
-        summaries.append(summary)
-        frames = summary["input"]["frames"]
-        verdict = summary["verdict"].upper()
-        incidents = summary["incidents"]
-        detail = "; ".join(
-            f"#{i['id']} {i['start_s']:.2f}-{i['end_s']:.2f} s {'+'.join(i['monitors']).upper()}"
-            for i in incidents
-        )
-        echo(
-            f"{log}: {verdict} ({len(incidents)} incident(s){': ' + detail if detail else ''}); "
-            f"{frames} frames in {seconds:.1f} s ({frames / max(seconds, 1e-9):.0f} frames/s); "
-            f"report in {target}"
-        )
-        for warning in analysis.warnings:
-            warn(f"warning: {warning}")
-        if not summary["examined"]["enough"]:
-            warn(f"warning: {log}: {summary['examined']['text']}")
+            summary = _analyze_one(
+                log, target, cfam, sfam, options, models, command, live, echo, warn
+            )
+        except ForensicsError as err:
+            if not keep_going:
+                raise
+            results.append(DriveResult(log, None, error=str(err)))
+            warn(f"error: {err} (skipped; --keep-going)")
+            continue
+        results.append(DriveResult(log, target, summary))
     if len(logs) > 1:
-        write_index(out, names, summaries)
-    return summaries
+        write_index(out, names, [result.as_record() for result in results])
+    return results
+
+
+def _analyze_one(
+    log: Path,
+    target: Path,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    options: AnalyzeOptions,
+    models: dict[str, dict[str, str]],
+    command: str,
+    live: bool,
+    echo: Callable[[str], None],
+    warn: Callable[[str], None],
+) -> dict[str, Any]:
+    """Analyse one log, write its report, say what was found; return its summary."""
+    update, stop = _progress_printer(log.name, live)
+    started = time.perf_counter()
+    try:
+        analysis = analyze_drive(log, cfam, sfam, options, update, evidence=True)
+    finally:
+        stop()
+    seconds = time.perf_counter() - started
+    summary = write_report(analysis, target, describe_source(log), models, command)
+    frames = summary["input"]["frames"]
+    verdict = summary["verdict"].upper()
+    incidents = summary["incidents"]
+    detail = "; ".join(
+        f"#{i['id']} {i['start_s']:.2f}-{i['end_s']:.2f} s {'+'.join(i['monitors']).upper()}"
+        for i in incidents
+    )
+    echo(
+        f"{log}: {verdict} ({len(incidents)} incident(s){': ' + detail if detail else ''}); "
+        f"{frames} frames in {seconds:.1f} s ({frames / max(seconds, 1e-9):.0f} frames/s); "
+        f"report in {target}"
+    )
+    for warning in analysis.warnings:
+        warn(f"warning: {warning}")
+    if not summary["examined"]["enough"]:
+        warn(f"warning: {log}: {summary['examined']['text']}")
+    return summary
 
 
 def _to_stderr(line: str) -> None:

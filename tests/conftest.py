@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -84,3 +85,13 @@ def assert_nested_close(
         assert actual == pytest.approx(expected, rel=rel, abs=abs_, nan_ok=True)
     else:
         assert actual == expected
+
+
+def assert_valid_summary(summary: object) -> None:
+    """``summary`` (a parsed ``summary.json``) follows the published JSON Schema."""
+    import jsonschema
+
+    from anomon_forensics.schemas import SUMMARY_SCHEMA
+
+    schema = json.loads(SUMMARY_SCHEMA.read_text())
+    jsonschema.validate(summary, schema, format_checker=jsonschema.FormatChecker())

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import assert_valid_summary
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
@@ -50,6 +51,7 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
         "index.html",
     }
     summary = json.loads((out / "summary.json").read_text())
+    assert_valid_summary(summary)
     for key in (
         "schema_version",
         "tool_version",
@@ -85,6 +87,7 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
         "cfam_trigger",
         "sfam_trigger",
         "sensor_trigger",
+        "log_time_ns",
     ]
     # The trigger is every channel's, together.
     channels = frames[["cfam_trigger", "sfam_trigger", "sensor_trigger"]].max(axis=1)
@@ -146,7 +149,10 @@ def test_fail_on_incident_and_json(setup: dict[str, Path], tmp_path: Path) -> No
         "--json",
     )
     assert code == 1
-    summary = json.loads(stdout)
+    printed = json.loads(stdout)
+    assert isinstance(printed, list)  # one shape for one log or many
+    (summary,) = printed
+    assert_valid_summary(summary)
     assert summary["verdict"] == "incident"
     assert summary["incidents"]
     assert summary["monitors"]["cfam"]["threshold"] == 0
@@ -166,7 +172,7 @@ def test_fail_on_incident_and_json(setup: dict[str, Path], tmp_path: Path) -> No
         "--json",
     )
     assert code == 0
-    assert json.loads(stdout)["verdict"] == "pass"
+    assert json.loads(stdout)[0]["verdict"] == "pass"
 
 
 def test_one_monitor_is_enough_and_none_is_refused(setup: dict[str, Path], tmp_path: Path) -> None:

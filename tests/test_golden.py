@@ -8,12 +8,13 @@ import json
 from pathlib import Path
 
 import pandas as pd
-from conftest import assert_nested_close
+from conftest import assert_nested_close, assert_valid_summary
 from make_golden import GOLDEN, analyze_golden
 
 
 def test_the_golden_analysis_is_unchanged(tmp_path: Path) -> None:
     summary, frames = analyze_golden(tmp_path / "report")
+    assert_valid_summary(json.loads((tmp_path / "report" / "summary.json").read_text()))
     expected = json.loads((GOLDEN / "summary.json").read_text())
     # Float tolerance: the same network on another CPU's kernels differs in the last digits,
     # and the files round to six of them.

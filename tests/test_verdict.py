@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import assert_valid_summary
 from make_fixtures import write_drive
 from typer.testing import CliRunner
 
@@ -28,6 +29,7 @@ def analyze(
 
 def summary_of(out: Path) -> dict[str, object]:
     data: dict[str, object] = json.loads((out / "summary.json").read_text())
+    assert_valid_summary(data)
     return data
 
 

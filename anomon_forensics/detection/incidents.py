@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from anomon_forensics.times import utc_iso
+
 from .channels import Channel
 
 
@@ -35,6 +37,8 @@ class Incident:
             "monitors": self.monitors,
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
+            "start_utc": utc_iso(self.start_ns),
+            "end_utc": utc_iso(self.end_ns),
             "start_s": round(self.start_s, 6),
             "end_s": round(self.end_s, 6),
             "duration_s": round(self.end_s - self.start_s, 6),

@@ -24,6 +24,7 @@ from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
 from anomon_forensics.detection.channels import SensorChannel, expected_false_alarms
 from anomon_forensics.detection.triggers import alarms
 from anomon_forensics.folders import writing_folder
+from anomon_forensics.times import utc_iso
 
 from . import plots
 
@@ -98,6 +99,7 @@ def build_summary(
         {
             "schema_version": SCHEMA_VERSION,
             "tool_version": __version__,
+            "versions": library_versions(),
             "input": {
                 "path": str(path),
                 "name": path.name,
@@ -114,6 +116,8 @@ def build_summary(
                 },
                 "start_ns": start,
                 "end_ns": end,
+                "start_utc": utc_iso(start),
+                "end_utc": utc_iso(end),
                 "duration_s": (end - start) / 1e9,
                 "frames": len(plan),
             },
@@ -128,6 +132,22 @@ def build_summary(
             "command": command,
         }
     )
+
+
+def library_versions() -> dict[str, str]:
+    """The versions that decide the numbers: Python and the numeric libraries."""
+    import platform
+
+    import cv2
+    import numpy
+    import torch
+
+    return {
+        "python": platform.python_version(),
+        "torch": str(torch.__version__),
+        "numpy": numpy.__version__,
+        "opencv": cv2.__version__,
+    }
 
 
 def finite_json(value: Any) -> Any:
@@ -205,6 +225,7 @@ def write_frames_csv(analysis: Analysis, target: Path) -> None:
     for name in ("cfam", "sfam", "sensor"):
         found = channels.get(name)
         columns[f"{name}_trigger"] = 0 if found is None else found.trigger.astype(int)
+    columns["log_time_ns"] = plan.log_ns  # the recorder's time, to find the frame in the log
     pd.DataFrame(columns).to_csv(target, index=False, float_format="%.6g")
 
 

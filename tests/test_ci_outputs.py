@@ -1,0 +1,144 @@
+"""What CI jobs read: JUnit XML, GitHub annotations, one JSON shape, --keep-going, real times."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from conftest import assert_valid_summary
+from typer.testing import CliRunner
+
+from anomon_forensics.cli import app
+
+runner = CliRunner()
+
+
+def analyze(
+    tiny: dict[str, Path],
+    logs: list[Path],
+    out: Path,
+    *extra: str,
+    env: dict[str, str] | None = None,
+) -> tuple[int, str, str]:
+    result = runner.invoke(
+        app,
+        ["analyze", *map(str, logs), "--out", str(out), "--cfam", str(tiny["cfam"]), *extra],
+        env=env,
+    )
+    return result.exit_code, result.stdout, result.stderr
+
+
+@pytest.fixture(scope="module")
+def two_drives(
+    tiny_monitors: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, object]:
+    """Both tiny drives analysed at a CFAM threshold that makes incidents, with JUnit."""
+    root = tmp_path_factory.mktemp("ci")
+    junit = root / "junit.xml"
+    logs = [tiny_monitors["faulty"], tiny_monitors["nominal"]]
+    code, stdout, stderr = analyze(
+        tiny_monitors,
+        logs,
+        root / "reports",
+        "--junit",
+        str(junit),
+        "--fail-on",
+        "incident",
+        "--cfam-threshold",
+        "0.05",
+        "--json",
+        env={"GITHUB_ACTIONS": "true"},
+    )
+    return {"code": code, "stdout": stdout, "stderr": stderr, "junit": junit, "root": root}
+
+
+def test_junit_has_a_case_per_log_and_a_failure_per_incident(two_drives: dict[str, object]) -> None:
+    assert two_drives["code"] == 1, two_drives["stderr"]
+    summaries = json.loads(str(two_drives["stdout"]))
+    root = ET.parse(str(two_drives["junit"])).getroot()
+    cases = root.findall("./testsuite/testcase")
+    assert [c.get("name") for c in cases] == [s["input"]["path"] for s in summaries]
+    for case, summary in zip(cases, summaries, strict=True):
+        failures = case.findall("failure")
+        assert len(failures) == len(summary["incidents"])
+        for failure, incident in zip(failures, summary["incidents"], strict=True):
+            assert f"incident #{incident['id']}" in str(failure.get("message"))
+            assert incident["start_utc"] in str(failure.get("message"))
+            assert "index.html" in str(failure.text)
+    total = sum(len(s["incidents"]) for s in summaries)
+    assert total > 0
+    assert root.get("failures") == str(total)
+    assert root.get("tests") == "2"
+
+
+def test_github_annotations_name_each_incident(two_drives: dict[str, object]) -> None:
+    summaries = json.loads(str(two_drives["stdout"]))
+    lines = [line for line in str(two_drives["stderr"]).splitlines() if line.startswith("::")]
+    expected = sum(len(s["incidents"]) for s in summaries)
+    assert len([line for line in lines if line.startswith("::error file=")]) == expected
+    assert all("title=incident #" in line for line in lines)
+
+
+def test_json_is_a_list_of_valid_summaries_with_real_times(
+    two_drives: dict[str, object], tiny_monitors: dict[str, Path], tmp_path: Path
+) -> None:
+    summaries = json.loads(str(two_drives["stdout"]))
+    assert isinstance(summaries, list)
+    assert len(summaries) == 2
+    for summary in summaries:
+        assert_valid_summary(summary)
+        assert summary["input"]["start_utc"].startswith("20")
+        assert set(summary["versions"]) >= {"torch", "numpy", "opencv"}
+    code, stdout, _ = analyze(tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "r", "--json")
+    assert code == 0
+    (one,) = json.loads(stdout)
+    assert_valid_summary(one)
+    frames = pd.read_csv(tmp_path / "r" / "frames.csv")
+    assert "log_time_ns" in frames.columns
+    assert (frames["log_time_ns"] >= frames["stamp_ns"].min() - 10**9).all()
+
+
+def test_keep_going_records_a_failed_log_and_analyses_the_rest(
+    tiny_monitors: dict[str, Path], tmp_path: Path
+) -> None:
+    missing = tmp_path / "missing.mcap"
+    junit = tmp_path / "junit.xml"
+    logs = [tiny_monitors["nominal"], missing]
+    code, stdout, stderr = analyze(
+        tiny_monitors, logs, tmp_path / "r", "--keep-going", "--json", "--junit", str(junit)
+    )
+    assert code == 2
+    records = json.loads(stdout)
+    assert [r["verdict"] for r in records][1] == "error"
+    assert "no such file" in records[1]["error"]
+    assert records[0]["verdict"] in ("pass", "incident")
+    assert (tmp_path / "r" / tiny_monitors["nominal"].name / "summary.json").is_file()
+    assert "missing.mcap" in (tmp_path / "r" / "index.html").read_text()
+    errors = ET.parse(junit).getroot().findall("./testsuite/testcase/error")
+    assert len(errors) == 1
+    assert "no such file" in str(errors[0].get("message"))
+    assert "(skipped; --keep-going)" in stderr
+
+
+def test_a_junit_path_holding_another_file_is_refused_before_scoring(
+    tiny_monitors: dict[str, Path], tmp_path: Path
+) -> None:
+    theirs = tmp_path / "results.xml"
+    theirs.write_text("<testsuites name='pytest'/>")
+    code, _, stderr = analyze(
+        tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "r", "--junit", str(theirs)
+    )
+    assert code == 2
+    assert "was not written by this tool" in stderr
+    assert theirs.read_text() == "<testsuites name='pytest'/>"
+    assert not (tmp_path / "r").exists()
+
+
+def test_dash_h_is_help() -> None:
+    result = runner.invoke(app, ["analyze", "-h"])
+    assert result.exit_code == 0
+    assert "--junit" in result.stdout
+    assert "--keep-going" in result.stdout
