@@ -637,6 +637,14 @@ def analyze_command(
         Path | None,
         typer.Option("--junit", help="Write a JUnit XML file: a test case per log."),
     ] = None,
+    results_mcap: Annotated[
+        Path | None,
+        typer.Option(
+            "--mcap",
+            help="Also write the results MCAP (scores and incidents on the log's own times, "
+            "for Foxglove) here; every report holds one as results.mcap.",
+        ),
+    ] = None,
     keep_going: Annotated[
         bool,
         typer.Option(
@@ -674,6 +682,7 @@ def analyze_command(
             echo=lambda line: _echo(line, err=as_json),
             warn=lambda line: _echo(line, err=True),
             keep_going=keep_going,
+            results_mcap=results_mcap,
         )
         if junit is not None:
             with output_errors(junit):

@@ -13,6 +13,7 @@ frames the report shows; the report never opens it.
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -28,12 +29,13 @@ from .detection.incidents import find_incidents
 from .drive import DriveOptions, FramePlan, open_drive
 from .errors import ForensicsError, UsageError
 from .evidence import gather_evidence
-from .folders import check_output_folder, claim_folder
+from .folders import atomic_file, check_output_folder, claim_folder, output_errors
 from .hashing import path_sha256
 from .ingest import sniff_format
 from .monitors import load_monitor, require_a_monitor
 from .report.index import write_index
 from .report.render import write_report
+from .report.results_mcap import check_results_target
 from .scoring.drive_pass import frame_interval, score_drive, sfam_stride
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
@@ -190,6 +192,7 @@ def analyze_logs(
     warn: Callable[[str], None] | None = None,
     live: bool | None = None,
     keep_going: bool = False,
+    results_mcap: Path | None = None,
 ) -> list[DriveResult]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
     ``out/<log name>/`` plus an ``out/index.html`` listing them). Every log, model and output
@@ -229,6 +232,10 @@ def analyze_logs(
     targets = [out] if len(logs) == 1 else [out / name for name in names]
     for target in {out, *targets}:
         check_output_folder(target, logs)
+    if results_mcap is not None:
+        if len(logs) > 1:
+            raise UsageError("--mcap takes one log; with several, each report has its own")
+        check_results_target(results_mcap)
     if len(logs) > 1:
         claim_folder(out, "index")
     if live is None:
@@ -250,6 +257,9 @@ def analyze_logs(
             warn(f"error: {err} (skipped; --keep-going)")
             continue
         results.append(DriveResult(log, target, summary))
+        if results_mcap is not None:
+            with output_errors(results_mcap), atomic_file(results_mcap) as tmp:
+                shutil.copyfile(target / "results.mcap", tmp)
     if len(logs) > 1:
         write_index(out, names, [result.as_record() for result in results])
     return results

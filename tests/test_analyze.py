@@ -49,6 +49,7 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
         "curves.npz",
         "figures",
         "index.html",
+        "results.mcap",
     }
     summary = json.loads((out / "summary.json").read_text())
     assert_valid_summary(summary)

@@ -47,6 +47,7 @@ def test_the_report_is_written_from_the_analysis_alone(analysis: Analysis, tmp_p
         "figures",
         "frames.csv",
         "index.html",
+        "results.mcap",
         "summary.json",
     ]
     on_disk = json.loads((out / "summary.json").read_text())

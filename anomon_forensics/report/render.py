@@ -27,6 +27,7 @@ from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
 
 from . import plots
+from .results_mcap import write_results_mcap
 
 SCHEMA_VERSION = 1
 TEMPLATE_DIRS = (
@@ -316,6 +317,7 @@ def write_report(
         (staging / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         write_frames_csv(analysis, staging / "frames.csv")
         write_curves(analysis, staging / "curves.npz")
+        write_results_mcap(analysis, staging / "results.mcap")
         _timeline(analysis, figures)
         incident_figures = _incident_figures(analysis, figures)
         quality_rows = _quality_rows(summary["data_quality"])
