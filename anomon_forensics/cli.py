@@ -436,11 +436,13 @@ def _drive_options(
     steering_topic: str | None,
     steering_field: str | None,
     time_source: str,
+    start: str | None = None,
+    end: str | None = None,
 ) -> DriveOptions:
     """The drive options of every command that reads logs, built once and passed whole."""
     from .drive import DriveOptions
 
-    return DriveOptions(camera_topic, steering_topic, steering_field, time_source)
+    return DriveOptions(camera_topic, steering_topic, steering_field, time_source, start, end)
 
 
 @train_app.command("regressor")
@@ -633,6 +635,17 @@ def analyze_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     time_source: TimeSourceOption = "header",
+    start: Annotated[
+        str | None,
+        typer.Option(
+            "--start",
+            help="Analyse from here: seconds from the first frame, log-time nanoseconds, or "
+            "UTC ISO 8601 (2023-11-14T22:13:20Z).",
+        ),
+    ] = None,
+    end: Annotated[
+        str | None, typer.Option("--end", help="Analyse up to here (as --start).")
+    ] = None,
     junit: Annotated[
         Path | None,
         typer.Option("--junit", help="Write a JUnit XML file: a test case per log."),
@@ -677,7 +690,9 @@ def analyze_command(
             sfam_threshold=sfam_threshold,
             sensor_threshold=sensor_threshold,
             trigger=trigger,
-            drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            drive=_drive_options(
+                camera_topic, steering_topic, steering_field, time_source, start, end
+            ),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: _echo(line, err=as_json),
             warn=lambda line: _echo(line, err=True),

@@ -39,6 +39,7 @@ from .ingest import (
     stamp_ns,
 )
 from .ingest.decode import ImageError, steering_value
+from .times import parse_time
 
 TimeSource = Literal["header", "log"]
 
@@ -54,6 +55,10 @@ class DriveOptions:
     steering_field: str | None = None
     #: Which stamps align the streams: the messages' ``header`` stamps or their ``log`` times.
     time_source: str = "header"
+    #: The part of the log to analyse (see :func:`times.parse_time`); None: from the start,
+    #: to the end.
+    start: str | None = None
+    end: str | None = None
 
     def as_kwargs(self) -> dict[str, Any]:
         return {
@@ -61,6 +66,8 @@ class DriveOptions:
             "steering_topic": self.steering_topic,
             "steering_field": self.steering_field,
             "time_source": self.time_source,
+            "start": self.start,
+            "end": self.end,
         }
 
 
@@ -131,6 +138,23 @@ def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> in
     return log_time_ns
 
 
+def _in_span(
+    path: Path, rows: list[tuple[int, int, int]], start: str | None, end: str | None
+) -> list[tuple[int, int, int]]:
+    """The frame rows ``(ordinal, stamp, log time)`` whose stamp lies in the asked span."""
+    first = min(row[1] for row in rows)
+    low = parse_time(start, first, "--start") if start is not None else None
+    high = parse_time(end, first, "--end") if end is not None else None
+    if low is not None and high is not None and high <= low:
+        raise UsageError(f"--end must come after --start ({high} <= {low} ns)")
+    kept = [
+        row for row in rows if (low is None or row[1] >= low) and (high is None or row[1] <= high)
+    ]
+    if not kept:
+        raise UsageError(f"{path}: no camera frame lies between --start and --end")
+    return kept
+
+
 def build_plan(
     reader: LogReader,
     *,
@@ -141,8 +165,11 @@ def build_plan(
     interpolate: bool = False,
     frame_interval_ns: int | None = None,
     max_age_ns: int | None = None,
+    start: str | None = None,
+    end: str | None = None,
 ) -> FramePlan:
-    """First pass: pick the topics, read stamps and commands, align them (DESIGN.md 6)."""
+    """First pass: pick the topics, read stamps and commands, align them (DESIGN.md 6).
+    ``start``/``end`` keep only the camera frames in that span of the log."""
     if time_source not in ("header", "log"):
         raise UsageError(f"--time-source must be 'header' or 'log', not {time_source!r}")
     path = reader.path
@@ -180,6 +207,8 @@ def build_plan(
         raise LogOpenError(path, f"camera topic {camera} has no messages")
     if len(camera_failures) == len(frame_rows):  # not one: the wrong type, not damage
         raise camera_failures[0]
+    if start is not None or end is not None:
+        frame_rows = _in_span(path, frame_rows, start, end)
 
     quality = align.DataQuality(camera_messages=len(frame_rows))
     quality.undecodable_commands = bad_commands

@@ -12,6 +12,7 @@ from conftest import assert_valid_summary
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
+from anomon_forensics.times import parse_time, utc_iso
 
 runner = CliRunner()
 
@@ -142,3 +143,51 @@ def test_dash_h_is_help() -> None:
     assert result.exit_code == 0
     assert "--junit" in result.stdout
     assert "--keep-going" in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("start", "end"),
+    [("2", "6"), ("2", None), (None, "6"), ("UTC", "NS")],
+)
+def test_start_and_end_analyse_a_part_of_the_log(
+    tiny_monitors: dict[str, Path], tmp_path: Path, start: str | None, end: str | None
+) -> None:
+    code, stdout, _ = analyze(tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "all", "--json")
+    (whole,) = json.loads(stdout)
+    first, last = whole["input"]["start_ns"], whole["input"]["end_ns"]
+    if start == "UTC":  # the same span, given absolutely
+        start = utc_iso(first + 2 * 10**9)
+        end = str(first + 6 * 10**9)
+    extra = [*(["--start", start] if start else []), *(["--end", end] if end else [])]
+    code, stdout, stderr = analyze(
+        tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "part", "--json", *extra
+    )
+    assert code == 0, stderr
+    (part,) = json.loads(stdout)
+    low = first + 2 * 10**9 - 10**6 if start else first
+    high = first + 6 * 10**9 if end else last
+    assert low <= part["input"]["start_ns"] <= low + 10**8
+    assert high - 10**8 <= part["input"]["end_ns"] <= high
+    assert part["examined"]["enough"]
+
+
+def test_a_bad_time_or_an_empty_span_is_one_line(
+    tiny_monitors: dict[str, Path], tmp_path: Path
+) -> None:
+    for extra, needle in (
+        (["--start", "noon"], "give seconds from the start"),
+        (["--start", "5", "--end", "3"], "--end must come after --start"),
+        (["--start", "500"], "no camera frame lies between"),
+    ):
+        code, _, stderr = analyze(tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "r", *extra)
+        assert code == 2
+        assert needle in stderr
+        assert len(stderr.strip().splitlines()) == 1
+
+
+def test_times_round_trip_to_the_nanosecond() -> None:
+    for ns in (1_700_000_000_012_426_817, 0, 1_234_567_890_000_000_001):
+        assert parse_time(utc_iso(ns), 0, "--start") == ns
+    assert parse_time("2023-11-14 22:13:20.5+01:00", 0, "--start") == 1_699_996_400_500_000_000
+    assert parse_time("1.25", 10**18, "--start") == 10**18 + 1_250_000_000
+    assert parse_time("1700000000012426817", 0, "--start") == 1_700_000_000_012_426_817
