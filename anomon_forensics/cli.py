@@ -24,12 +24,23 @@ if TYPE_CHECKING:
 app = typer.Typer(
     name="anomon-forensics",
     help="Forensic anomaly analysis of recorded drive logs (MCAP, ROS 1 bags, ROS 2 bags).",
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
+
+
+def _choices(*values: str) -> dict[str, object]:
+    """``typer.Option`` settings that show ``values`` in ``--help`` and complete them in the
+    shell; the command itself checks the value, so a wrong one is one line and exit 2."""
+
+    def complete(incomplete: str) -> list[str]:
+        return [v for v in values if v.startswith(incomplete)]
+
+    return {"metavar": "[" + "|".join(values) + "]", "autocompletion": complete}
+
 
 LogPath = Annotated[
     Path, typer.Argument(help="An MCAP file, a ROS 1 .bag file or a ROS 2 bag folder.")
@@ -55,8 +66,19 @@ TimeSourceOption = Annotated[
     typer.Option(
         "--time-source",
         help="header: message header stamps where non-zero; log: the recorder's log times.",
+        **_choices("header", "log"),
     ),
 ]
+
+
+#: Set by the global ``-q`` / ``-v`` options.
+VERBOSITY = {"quiet": False, "verbose": False}
+
+
+def _info(text: str, err: bool = False) -> None:
+    """A progress or per-log line: left out under ``-q``."""
+    if not VERBOSITY["quiet"]:
+        _echo(text, err=err)
 
 
 def _echo(text: str, err: bool = False, nl: bool = True) -> None:
@@ -101,8 +123,18 @@ def root(
         bool,
         typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
     ] = False,
+    quiet: Annotated[
+        bool,
+        typer.Option(
+            "--quiet", "-q", help="No progress and no per-log lines: only warnings and errors."
+        ),
+    ] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="Also print where the time went.")
+    ] = False,
 ) -> None:
     """Forensic anomaly analysis of recorded drive logs."""
+    VERBOSITY["quiet"], VERBOSITY["verbose"] = quiet, verbose
 
 
 @app.command("inspect")
@@ -170,14 +202,29 @@ def simulate_command(
         str,
         typer.Option(
             "--scenario",
-            help="nominal, late-right, early-left, actuator-stuck, actuator-bias, low-friction, "
-            "frozen-camera, blackout or noise.",
+            help="The fault to inject (several joined by +).",
+            **_choices(
+                "nominal",
+                "late-right",
+                "early-left",
+                "actuator-stuck",
+                "actuator-bias",
+                "low-friction",
+                "frozen-camera",
+                "blackout",
+                "noise",
+            ),
         ),
     ] = "nominal",
     seconds: Annotated[float, typer.Option("--seconds", help="Drive length.")] = 60.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of road, lighting and fault.")] = 0,
     log_format: Annotated[
-        str, typer.Option("--format", help="mcap (ROS 2 CDR), ros1 (.bag) or ros2 (bag folder).")
+        str,
+        typer.Option(
+            "--format",
+            help="mcap (ROS 2 CDR), ros1 (.bag) or ros2 (bag folder).",
+            **_choices("mcap", "ros1", "ros2"),
+        ),
     ] = "mcap",
     rate: Annotated[
         float | None,
@@ -190,7 +237,12 @@ def simulate_command(
         bool, typer.Option("--raw", help="Raw sensor_msgs/Image instead of JPEG.")
     ] = False,
     environment: Annotated[
-        str, typer.Option("--environment", help="road (a car) or corridor (an indoor robot).")
+        str,
+        typer.Option(
+            "--environment",
+            help="road (a car) or corridor (an indoor robot).",
+            **_choices("road", "corridor"),
+        ),
     ] = "road",
     size: Annotated[
         str | None,
@@ -200,7 +252,8 @@ def simulate_command(
         str,
         typer.Option(
             "--vehicle",
-            help="Vehicle and camera variant: sedan (default), van, compact or shuttle.",
+            help="Vehicle and camera variant.",
+            **_choices("sedan", "van", "compact", "shuttle"),
         ),
     ] = "sedan",
     fault_seconds: Annotated[
@@ -262,7 +315,9 @@ train_app = typer.Typer(
 )
 app.add_typer(train_app, name="train")
 
-DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
+DeviceOption = Annotated[
+    str, typer.Option("--device", help="Where the networks run.", **_choices("cpu", "cuda"))
+]
 FalseAlarmsPerHour = Annotated[
     float,
     typer.Option(
@@ -290,7 +345,9 @@ def _check_device(device: str) -> None:
 def train_cfam_command(
     logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
     out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
-    preset: Annotated[str, typer.Option("--preset", help="paper or small.")] = "paper",
+    preset: Annotated[
+        str, typer.Option("--preset", help="Network size.", **_choices("paper", "small"))
+    ] = "paper",
     epochs: Annotated[int, typer.Option("--epochs", help="The best held-back epoch is kept.")] = 5,
     batch_size: Annotated[int, typer.Option("--batch-size")] = 64,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
@@ -344,7 +401,10 @@ def train_cfam_command(
 def train_sfam_command(
     logs: Annotated[list[Path], typer.Argument(help="Nominal drives to train on.")],
     out: Annotated[Path, typer.Option("--out", help="Model file to write.")],
-    preset: Annotated[str, typer.Option("--preset", help="paper, fast or small.")] = "fast",
+    preset: Annotated[
+        str,
+        typer.Option("--preset", help="Network size.", **_choices("paper", "fast", "small")),
+    ] = "fast",
     epochs: Annotated[
         int, typer.Option("--epochs", help="Stage-1 epochs; the best held-back one is kept.")
     ] = 9,
@@ -605,6 +665,7 @@ def analyze_command(
         list[str] | None,
         typer.Option(
             "--fail-on",
+            **_choices("incident", "inconclusive", "incident,inconclusive"),
             help="Exit 1 on this verdict: incident, inconclusive (too little examined), or "
             "both (repeat the option or give incident,inconclusive).",
         ),
@@ -629,7 +690,11 @@ def analyze_command(
     ] = None,
     trigger: Annotated[
         str | None,
-        typer.Option("--trigger", help="cusum or k-of-n (default: each model's own, cusum)."),
+        typer.Option(
+            "--trigger",
+            help="The trigger rule (default: each model's own, cusum).",
+            **_choices("cusum", "k-of-n"),
+        ),
     ] = None,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -694,10 +759,12 @@ def analyze_command(
                 camera_topic, steering_topic, steering_field, time_source, start, end
             ),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
-            echo=lambda line: _echo(line, err=as_json),
+            echo=lambda line: _info(line, err=as_json),
             warn=lambda line: _echo(line, err=True),
             keep_going=keep_going,
             results_mcap=results_mcap,
+            verbose=VERBOSITY["verbose"],
+            live=False if VERBOSITY["quiet"] else None,
         )
         if junit is not None:
             with output_errors(junit):

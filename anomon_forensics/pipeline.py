@@ -16,7 +16,8 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -139,13 +140,23 @@ def _progress_printer(
     if not live:
         return (lambda done, total: None), (lambda: None)
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     progress = Progress(
         TextColumn(f"[bold]analyze {name}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("{task.fields[rate]} frames/s"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
         console=Console(stderr=True),
         transient=True,
     )
@@ -193,6 +204,7 @@ def analyze_logs(
     live: bool | None = None,
     keep_going: bool = False,
     results_mcap: Path | None = None,
+    verbose: bool = False,
 ) -> list[DriveResult]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
     ``out/<log name>/`` plus an ``out/index.html`` listing them). Every log, model and output
@@ -248,7 +260,7 @@ def analyze_logs(
             continue
         try:
             summary = _analyze_one(
-                log, target, cfam, sfam, options, models, command, live, echo, warn
+                log, target, cfam, sfam, options, models, command, live, echo, warn, verbose
             )
         except ForensicsError as err:
             if not keep_going:
@@ -276,6 +288,7 @@ def _analyze_one(
     live: bool,
     echo: Callable[[str], None],
     warn: Callable[[str], None],
+    verbose: bool = False,
 ) -> dict[str, Any]:
     """Analyse one log, write its report, say what was found; return its summary."""
     update, stop = _progress_printer(log.name, live)
@@ -285,7 +298,8 @@ def _analyze_one(
     finally:
         stop()
     seconds = time.perf_counter() - started
-    summary = write_report(analysis, target, describe_source(log), models, command)
+    with _status(f"writing the report of {log.name} to {target}", live):
+        summary = write_report(analysis, target, describe_source(log), models, command)
     frames = summary["input"]["frames"]
     verdict = summary["verdict"].upper()
     incidents = summary["incidents"]
@@ -298,11 +312,26 @@ def _analyze_one(
         f"{frames} frames in {seconds:.1f} s ({frames / max(seconds, 1e-9):.0f} frames/s); "
         f"report in {target}"
     )
+    if verbose:
+        stages = ", ".join(f"{stage} {spent:.1f} s" for stage, spent in analysis.timings.items())
+        echo(f"  {log.name}: {stages}")
     for warning in analysis.warnings:
         warn(f"warning: {warning}")
     if not summary["examined"]["enough"]:
         warn(f"warning: {log}: {summary['examined']['text']}")
     return summary
+
+
+@contextmanager
+def _status(text: str, live: bool) -> Iterator[None]:
+    """A spinner with ``text`` on a terminal while the block runs (nothing elsewhere)."""
+    if not live:
+        yield
+        return
+    from rich.console import Console
+
+    with Console(stderr=True).status(text):
+        yield
 
 
 def _to_stderr(line: str) -> None:

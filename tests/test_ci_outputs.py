@@ -191,3 +191,26 @@ def test_times_round_trip_to_the_nanosecond() -> None:
     assert parse_time("2023-11-14 22:13:20.5+01:00", 0, "--start") == 1_699_996_400_500_000_000
     assert parse_time("1.25", 10**18, "--start") == 10**18 + 1_250_000_000
     assert parse_time("1700000000012426817", 0, "--start") == 1_700_000_000_012_426_817
+
+
+def test_quiet_and_verbose(tiny_monitors: dict[str, Path], tmp_path: Path) -> None:
+    args = ["analyze", str(tiny_monitors["nominal"]), "--cfam", str(tiny_monitors["cfam"])]
+    quiet = runner.invoke(app, ["-q", *args, "--out", str(tmp_path / "q")])
+    assert quiet.exit_code == 0, quiet.stderr
+    assert quiet.stdout == ""
+    assert (tmp_path / "q" / "summary.json").is_file()
+    loud = runner.invoke(app, ["-v", *args, "--out", str(tmp_path / "v")])
+    assert loud.exit_code == 0, loud.stderr
+    assert "report in" in loud.stdout
+    assert "decode " in loud.stdout
+    assert "cfam " in loud.stdout
+
+
+def test_help_lists_the_choices() -> None:
+    analyze_help = runner.invoke(app, ["analyze", "--help"]).stdout
+    assert "[cpu|cuda]" in analyze_help
+    assert "[header|log]" in analyze_help
+    assert "[cusum|k-of-n]" in analyze_help
+    simulate_help = runner.invoke(app, ["simulate", "--help"]).stdout
+    assert "[sedan|van|compact|shuttle]" in simulate_help
+    assert "[mcap|ros1|ros2]" in simulate_help

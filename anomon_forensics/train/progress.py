@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from types import TracebackType
 
@@ -23,7 +24,8 @@ class TrainingProgress:
         self.name = name
         self.epochs = epochs
         self.batches = batches
-        self.live = sys.stderr.isatty() and not quiet
+        # A live bar only on a terminal, and never in CI (whose logs keep every redraw).
+        self.live = sys.stderr.isatty() and not quiet and not os.environ.get("CI")
         self.quiet = quiet
         self.console = Console(stderr=True)
         self._progress: Progress | None = None
