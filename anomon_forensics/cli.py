@@ -149,6 +149,13 @@ def inspect_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     time_source: TimeSourceOption = "header",
+    scan: Annotated[
+        bool,
+        typer.Option(
+            "--scan",
+            help="Count by reading every message, not from the container's index.",
+        ),
+    ] = False,
     check: Annotated[
         bool,
         typer.Option(
@@ -166,7 +173,7 @@ def inspect_command(
     from .inspection import alignment_summary, format_alignment, format_report, inspect_log
 
     with _user_errors():
-        report = inspect_log(log, check=check)
+        report = inspect_log(log, check=check, scan=scan)
         aligned = (
             alignment_summary(
                 log,

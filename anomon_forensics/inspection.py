@@ -12,7 +12,7 @@ if TYPE_CHECKING:
 from .errors import ForensicsError
 from .ingest import open_log, pick_camera, pick_steering, scan_topics
 from .ingest.check import container_damage
-from .ingest.topics import TopicStats, camera_candidates, steering_candidates
+from .ingest.topics import TopicStats, camera_candidates, indexed_topics, steering_candidates
 
 
 @dataclass
@@ -36,6 +36,8 @@ class LogReport:
     warnings: list[str] = field(default_factory=list)
     #: With ``--check``: every piece of damage found (empty: none); None when not checked.
     damage: list[str] | None = None
+    #: Where the counts come from: the container's ``index`` or a ``scan`` of the messages.
+    counted_from: str = "scan"
 
     @property
     def start_ns(self) -> int | None:
@@ -73,6 +75,7 @@ class LogReport:
             "camera": vars(self.camera),
             "steering": vars(self.steering),
             "warnings": self.warnings,
+            "counted_from": self.counted_from,
             **({} if self.damage is None else {"damage": self.damage}),
         }
 
@@ -83,11 +86,16 @@ def _size(path: Path) -> int:
     return path.stat().st_size
 
 
-def inspect_log(path: Path, check: bool = False) -> LogReport:
-    """Scan a log once and describe it; with ``check``, also validate the container
-    (:mod:`ingest.check`) and list what is damaged in ``damage``."""
+def inspect_log(path: Path, check: bool = False, scan: bool = False) -> LogReport:
+    """Describe a log from its index where the container has one (MCAP summary, ROS 1
+    index), else from one pass over its messages (also with ``scan``); with ``check``,
+    read every message and validate the container (:mod:`ingest.check`), listing what is
+    damaged in ``damage``."""
     with open_log(path) as reader:
-        topics = scan_topics(reader)
+        topics = None if scan or check else indexed_topics(reader)
+        source = "index" if topics is not None else "scan"
+        if topics is None:
+            topics = scan_topics(reader)
         warnings = list(reader.warnings)
         format_name = reader.format_name
     damage = [*warnings, *container_damage(path)] if check else None
@@ -101,7 +109,9 @@ def inspect_log(path: Path, check: bool = False) -> LogReport:
         steering = RolePick(topic, steering_candidates(types), field=field_path)
     except ForensicsError as err:
         steering = RolePick(None, steering_candidates(types), str(err))
-    return LogReport(path, format_name, _size(path), topics, camera, steering, warnings, damage)
+    report = LogReport(path, format_name, _size(path), topics, camera, steering, warnings, damage)
+    report.counted_from = source
+    return report
 
 
 def format_report(report: LogReport) -> str:

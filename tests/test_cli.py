@@ -195,3 +195,17 @@ def test_every_corpus_log_inspects(corpus: Path, name: str) -> None:
     for topic, count in expected.items():
         assert counts[topic] == count
     assert info["camera"]["picked"] is None
+
+
+def test_inspect_from_the_index_equals_a_full_scan(logs: dict[str, Path]) -> None:
+    for name, path in sorted(logs.items()):
+        code, indexed, err = run("inspect", str(path), "--json")
+        assert code == 0, err
+        code, scanned, err = run("inspect", str(path), "--json", "--scan")
+        assert code == 0, err
+        fast, slow = json.loads(indexed), json.loads(scanned)
+        assert slow["counted_from"] == "scan"
+        if name.startswith(("mcap", "ros1")) or path.suffix in (".mcap", ".bag"):
+            assert fast["counted_from"] == "index", name
+        assert fast["topics"] == slow["topics"], name
+        assert fast["messages"] == slow["messages"], name

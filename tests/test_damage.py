@@ -92,7 +92,7 @@ def test_a_damaged_chunk_costs_only_its_own_messages(
     data[offsets[len(offsets) // 2] + 200] ^= 0x04  # one bit inside one chunk's data
     damaged = tmp_path / "flipped.mcap"
     damaged.write_bytes(bytes(data))
-    code, stdout, stderr = run("inspect", str(damaged), "--json")
+    code, stdout, stderr = run("inspect", str(damaged), "--json", "--scan")
     assert code == 0
     assert f"chunk at byte {offsets[len(offsets) // 2]}" in stderr
     assert "its messages were skipped" in stderr

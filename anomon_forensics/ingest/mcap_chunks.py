@@ -16,7 +16,7 @@ from collections.abc import Callable, Collection, Iterator
 from typing import IO
 
 from mcap.data_stream import ReadDataStream
-from mcap.records import Channel, Chunk, ChunkIndex, Footer, Message, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.summary import Summary
 
@@ -109,4 +109,40 @@ def _chunk_messages(
             out.append((summary.schemas.get(channel.schema_id), channel, record))
     if unknown:
         warn(f"{where}: {unknown} messages of channels the summary does not list were skipped")
+    return out
+
+
+def indexed_topic_spans(
+    stream: IO[bytes], summary: Summary, file_size: int
+) -> dict[str, tuple[int, int, int]] | None:
+    """``topic -> (count, first log time, last log time)`` from the summary's statistics and
+    the chunks' message indexes, without reading a chunk; None where the file lacks them."""
+    statistics = summary.statistics
+    if statistics is None or not summary.chunk_indexes:
+        return None
+    spans: dict[int, list[int]] = {}
+    for index in summary.chunk_indexes:
+        for channel_id, offset in index.message_index_offsets.items():
+            stream.seek(offset)
+            reader = StreamReader(stream, skip_magic=True, record_size_limit=file_size)
+            record = next(reader.records)
+            if not isinstance(record, MessageIndex):
+                return None
+            times = [timestamp for timestamp, _ in record.records]
+            if times:
+                low, high = min(times), max(times)
+                span = spans.setdefault(channel_id, [low, high])
+                span[0], span[1] = min(span[0], low), max(span[1], high)
+    out: dict[str, tuple[int, int, int]] = {}
+    for channel_id, channel in summary.channels.items():
+        count = statistics.channel_message_counts.get(channel_id, 0)
+        if count and channel_id not in spans:
+            return None  # counted messages the indexes do not place: scan instead
+        if count:
+            first, last = spans[channel_id]
+            previous = out.get(channel.topic)
+            if previous is not None:  # one topic on several channels
+                count += previous[0]
+                first, last = min(first, previous[1]), max(last, previous[2])
+            out[channel.topic] = (count, first, last)
     return out

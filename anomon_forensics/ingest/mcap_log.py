@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from anomon_forensics.errors import DecodeError, LogOpenError, describe_exception
 
 from .base import RawMessage
-from .mcap_chunks import indexed_messages, summary_crc_ok
+from .mcap_chunks import indexed_messages, indexed_topic_spans, summary_crc_ok
 
 
 class JsonDecoderFactory(DecoderFactory):  # type: ignore[misc]
@@ -75,6 +75,16 @@ class McapLog:
             for channel in self._summary.channels.values():
                 schema = self._summary.schemas.get(channel.schema_id)
                 self._channels[channel.id] = (channel, schema)
+
+    def indexed_spans(self) -> dict[str, tuple[int, int, int]] | None:
+        """``topic -> (count, first, last log time)`` from the file's index, without reading
+        the messages; None when the file has no usable index."""
+        if self._summary is None:
+            return None
+        try:
+            return indexed_topic_spans(self._stream, self._summary, self._size)
+        except Exception:  # a damaged index: the caller scans instead
+            return None
 
     def topic_types(self) -> dict[str, str]:
         if self._topic_types is None:

@@ -55,6 +55,26 @@ class RosbagsLog:
         self._connections: dict[int, Connection] = dict(enumerate(self._reader.connections))
         self._index_of = {id(c): i for i, c in self._connections.items()}
 
+    def indexed_spans(self) -> dict[str, tuple[int, int, int]] | None:
+        """``topic -> (count, first, last log time)`` from a ROS 1 bag's index (read when the
+        bag was opened, or rebuilt in memory); None for ROS 2 bags, whose metadata gives
+        counts but not each topic's span."""
+        if self._reader.is2:
+            return None
+        out: dict[str, tuple[int, int, int]] = {}
+        for bag in self._reader.readers:
+            for connection in bag.connections:
+                entries = getattr(bag, "indexes", {}).get(connection.id)
+                if not entries:
+                    continue
+                count, first, last = len(entries), entries[0].time, entries[-1].time
+                previous = out.get(connection.topic)
+                if previous is not None:
+                    count += previous[0]
+                    first, last = min(first, previous[1]), max(last, previous[2])
+                out[connection.topic] = (count, first, last)
+        return out
+
     def topic_types(self) -> dict[str, str]:
         return {c.topic: c.msgtype for c in self._connections.values()}
 

@@ -61,6 +61,22 @@ def scan_topics(reader: LogReader) -> list[TopicStats]:
     return sorted(stats.values(), key=lambda s: s.topic)
 
 
+def indexed_topics(reader: LogReader) -> list[TopicStats] | None:
+    """Every topic's count and span from the container's index, without reading a message;
+    None when the reader has no usable index (then :func:`scan_topics`)."""
+    spans_of = getattr(reader, "indexed_spans", None)
+    spans = spans_of() if spans_of is not None else None
+    if spans is None:
+        return None
+    stats = {topic: TopicStats(topic, msgtype) for topic, msgtype in reader.topic_types().items()}
+    for topic, (count, first, last) in spans.items():
+        entry = stats.setdefault(topic, TopicStats(topic, "(no schema)"))
+        entry.count, entry.first_ns, entry.last_ns = count, first, last
+    if reader.warnings and not any(s.count for s in stats.values()):
+        raise LogOpenError(reader.path, "truncated or damaged before its first complete message")
+    return sorted(stats.values(), key=lambda s: s.topic)
+
+
 def camera_candidates(topic_types: Mapping[str, str]) -> list[str]:
     return sorted(t for t, msgtype in topic_types.items() if is_image_type(msgtype))
 
