@@ -646,6 +646,16 @@ def _parse_window(window: str | None) -> tuple[int, int] | None:
     return k, n
 
 
+def _model_path(value: Path | None, kind: str) -> Path | None:
+    """A model file named on the command line; ``shipped`` names the monitor the package
+    ships for the demo (trained on the simulator's default vehicle)."""
+    if value is None or str(value) != "shipped" or value.exists():
+        return value
+    from .shipped import CFAM, SFAM
+
+    return {"cfam": CFAM, "sfam": SFAM}[kind]
+
+
 def _fail_on_verdicts(values: list[str]) -> set[str]:
     from .errors import UsageError
 
@@ -663,10 +673,12 @@ def analyze_command(
     logs: Annotated[list[Path], typer.Argument(help="Drives to analyse (one report each).")],
     out: Annotated[Path, typer.Option("--out", help="Report folder to write.")],
     cfam_model: Annotated[
-        Path | None, typer.Option("--cfam", help="CFAM model file (controller monitor).")
+        Path | None,
+        typer.Option("--cfam", help="CFAM model file (controller monitor); 'shipped': the demo's."),
     ] = None,
     sfam_model: Annotated[
-        Path | None, typer.Option("--sfam", help="SFAM model file (system monitor).")
+        Path | None,
+        typer.Option("--sfam", help="SFAM model file (system monitor); 'shipped': the demo's."),
     ] = None,
     fail_on: Annotated[
         list[str] | None,
@@ -754,8 +766,8 @@ def analyze_command(
         results = analyze_logs(
             logs,
             out,
-            cfam_model,
-            sfam_model,
+            _model_path(cfam_model, "cfam"),
+            _model_path(sfam_model, "sfam"),
             device=device,
             window=_parse_window(window),
             cfam_threshold=cfam_threshold,
@@ -793,8 +805,12 @@ def evaluate_command(
         list[Path], typer.Argument(help="Simulated drives, each with its .truth.json beside it.")
     ],
     out: Annotated[Path, typer.Option("--out", help="Folder for the tables and ROC plots.")],
-    cfam_model: Annotated[Path | None, typer.Option("--cfam", help="CFAM model file.")] = None,
-    sfam_model: Annotated[Path | None, typer.Option("--sfam", help="SFAM model file.")] = None,
+    cfam_model: Annotated[
+        Path | None, typer.Option("--cfam", help="CFAM model file; 'shipped': the demo's.")
+    ] = None,
+    sfam_model: Annotated[
+        Path | None, typer.Option("--sfam", help="SFAM model file; 'shipped': the demo's.")
+    ] = None,
     regressor_model: Annotated[
         Path | None,
         typer.Option("--regressor", help="Steering-regressor baseline (train regressor)."),
@@ -819,6 +835,7 @@ def evaluate_command(
         _check_device(device)
         require_a_monitor(cfam_model, sfam_model)
         check_output_folder(out, drives)
+        cfam_model, sfam_model = _model_path(cfam_model, "cfam"), _model_path(sfam_model, "sfam")
         cfam = load_monitor(cfam_model, "cfam", device) if cfam_model else None
         sfam = load_monitor(sfam_model, "sfam", device) if sfam_model else None
         baselines: list[Baseline] = [

@@ -214,3 +214,23 @@ def test_help_lists_the_choices() -> None:
     simulate_help = runner.invoke(app, ["simulate", "--help"]).stdout
     assert "[sedan|van|compact|shuttle]" in simulate_help
     assert "[mcap|ros1|ros2]" in simulate_help
+
+
+def test_the_shipped_monitors_can_be_named(tiny_monitors: dict[str, Path], tmp_path: Path) -> None:
+    from anomon_forensics.hashing import path_sha256
+    from anomon_forensics.shipped import CFAM
+
+    result = runner.invoke(
+        app,
+        [
+            "analyze",
+            str(tiny_monitors["nominal"]),
+            "--out",
+            str(tmp_path / "r"),
+            "--cfam",
+            "shipped",
+        ],
+    )
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["models"]["cfam"]["sha256"] == path_sha256(CFAM)

@@ -346,7 +346,13 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
 
 
 def _quality_rows(quality: dict[str, Any]) -> Sequence[tuple[str, Any]]:
-    rows = [(key.replace("_", " "), value) for key, value in quality.items() if key != "gaps"]
+    rows: list[tuple[str, Any]] = []
+    for key, value in quality.items():
+        if key == "median_frame_interval_ns":  # read as milliseconds and a rate
+            rate = f", {1e9 / value:.1f} Hz" if value else ""
+            rows.append(("median frame interval", f"{value / 1e6:.1f} ms{rate}"))
+        elif key != "gaps":
+            rows.append((key.replace("_", " "), value))
     gaps = quality["gaps"]
     text = ", ".join(f"{g['seconds']:.2f} s" for g in gaps[:10]) + (
         " ..." if len(gaps) > 10 else ""
