@@ -212,3 +212,24 @@ def test_steering_next_is_the_command_at_the_next_frame(logs: dict[str, Path]) -
         plan = drive.plan
         np.testing.assert_array_equal(plan.steering_next[:-1], plan.steering[1:])
         assert np.isnan(plan.steering_next[-1])
+
+
+@pytest.mark.parametrize("encoding", ["rgb16", "bgr16", "rgba16", "bgra16"])
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_sixteen_bit_colour_keeps_its_colour(encoding: str, big_endian: bool) -> None:
+    from anomon_forensics.ingest.decode import raw_to_rgb
+
+    rgb = np.random.default_rng(1).integers(0, 256, (6, 5, 3), dtype=np.uint16)
+    planes = {"rgb": rgb, "bgr": rgb[..., ::-1]}[encoding[:3]]
+    if encoding.endswith("a16"):
+        planes = np.concatenate([planes, np.full((6, 5, 1), 255, np.uint16)], axis=2)
+    wide = (planes * 257).astype(">u2" if big_endian else "<u2")
+    message = {
+        "height": 6,
+        "width": 5,
+        "encoding": encoding,
+        "is_bigendian": int(big_endian),
+        "step": wide.strides[0],
+        "data": np.ascontiguousarray(wide).tobytes(),
+    }
+    np.testing.assert_array_equal(raw_to_rgb(message), rgb.astype(np.uint8))

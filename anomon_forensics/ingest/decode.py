@@ -120,6 +120,16 @@ _BAYER = {
 }
 
 
+#: 16-bit colour encodings: channels, and the conversion to RGB (None: already RGB).
+_COLOUR16: dict[str, tuple[int, int | None]] = {
+    "rgb16": (3, None),
+    "bgr16": (3, cv2.COLOR_BGR2RGB),
+    "rgba16": (4, cv2.COLOR_RGBA2RGB),
+    "bgra16": (4, cv2.COLOR_BGRA2RGB),
+    "16uc3": (3, cv2.COLOR_BGR2RGB),
+}
+
+
 def raw_to_rgb(message: Any) -> np.ndarray:
     """A ``sensor_msgs/Image`` or Foxglove ``RawImage`` as ``(H, W, 3)`` uint8 RGB."""
     height = int(get_field(message, "height"))
@@ -131,6 +141,12 @@ def raw_to_rgb(message: Any) -> np.ndarray:
     if height <= 0 or width <= 0 or step <= 0 or buffer.size < step * height:
         raise ImageError(f"{width}x{height} {encoding} image with {buffer.size} bytes of data")
     rows = buffer[: step * height].reshape(height, step)
+    if encoding in _COLOUR16:  # three or four 16-bit channels: keep the colour
+        channels, code = _COLOUR16[encoding]
+        dtype = np.dtype(">u2" if big_endian else "<u2")
+        wide = rows[:, : width * 2 * channels].copy().view(dtype)
+        pixels = (wide.reshape(height, width, channels) >> 8).astype(np.uint8)
+        return pixels if code is None else cv2.cvtColor(pixels, code)
     sixteen = encoding in ("mono16", "16uc1") or encoding.endswith("16")
     if sixteen:
         dtype = np.dtype(">u2" if big_endian else "<u2")
