@@ -91,3 +91,11 @@ def test_without_evidence_the_report_has_no_incident_figures(tmp_path: Path) -> 
     assert [p.name for p in (out / "figures").iterdir()] == ["timeline.png"]
     assert summary["verdict"] == "incident"
     assert "incident_1_frames.png" not in (out / "index.html").read_text()
+
+
+def test_a_long_logs_timeline_is_wider_to_keep_its_detail() -> None:
+    from anomon_forensics.report.plots import timeline_width_in
+
+    assert timeline_width_in(14.0) == 11.0
+    assert timeline_width_in(600.0) == 20.0  # 30 s per inch
+    assert timeline_width_in(3600.0) == 80.0  # capped

@@ -48,6 +48,15 @@ def curve_strip(
     return figure
 
 
+#: The timeline's width: 11 inches up to five and a half minutes, then 30 s per inch (at
+#: 100 dpi, 0.3 s per pixel) up to 80 inches, so a long log keeps its detail.
+TIMELINE_MIN_IN, TIMELINE_MAX_IN, TIMELINE_S_PER_IN = 11.0, 80.0, 30.0
+
+
+def timeline_width_in(span_s: float) -> float:
+    return min(TIMELINE_MAX_IN, max(TIMELINE_MIN_IN, span_s / TIMELINE_S_PER_IN))
+
+
 def timeline(
     t_s: npt.NDArray[np.float64],
     steering: npt.NDArray[np.float64],
@@ -60,7 +69,8 @@ def timeline(
     threshold, trigger) per monitor; ``cusum``: per monitor, whether its line is a CUSUM's
     reference level (frames over it add evidence) rather than a k-of-n threshold."""
     rows = 1 + len(monitors)
-    figure = Figure(figsize=(11, 1.9 + 1.8 * rows), layout="constrained")
+    span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
+    figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows), layout="constrained")
     axes = figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     axes[0].plot(t_s, steering, color="black", lw=1)
     axes[0].set_ylabel("steering")
