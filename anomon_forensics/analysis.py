@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -84,6 +85,10 @@ class Analysis:
     timings: dict[str, float] = field(default_factory=dict)
     #: The figures' frames and predictions, by incident id.
     evidence: dict[int, IncidentEvidence] = field(default_factory=dict)
+    #: Faults known to lie in the drive (from its simulator truth or labels file beside it),
+    #: each with ``kind``, ``fault_class``, ``start_ns``, ``end_ns``; and which file said so.
+    known_faults: list[dict[str, Any]] = field(default_factory=list)
+    known_faults_source: str | None = None
 
     @property
     def frame_interval_ns(self) -> int:

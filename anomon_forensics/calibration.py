@@ -20,7 +20,7 @@ from .analysis import AnalyzeOptions
 from .detection.calibrate import calibrate_monitor, legacy_fields, resolution_floor, stored_estimate
 from .drive import DriveOptions
 from .errors import UsageError
-from .evaluation.run import read_truth, truth_path
+from .evaluation.labels import read_truth, truth_path
 from .hashing import path_sha256
 from .models.checkpoint import check_model_output, load_model, save_model
 from .monitors import ANALYSED, REGISTRY, from_record

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .evaluation.run import read_truth
+from .evaluation.labels import read_truth
 from .evaluation.table import GRACE_S
 from .folders import claim_folder
 from .pipeline import run_analysis

@@ -103,11 +103,20 @@ def analyze_drive(
         }
         analysis.sensor = sensor_channel(scores, detection, interval, stride)
         analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)
+        first = int(plan.stamp_ns[0]) if len(plan) else 0
+        analysis.known_faults, analysis.known_faults_source = _known_faults(path, first)
         if evidence:
             started = time.perf_counter()
             analysis.evidence = gather_evidence(drive, analysis.incidents, sfam, stride)
             timings["evidence"] = time.perf_counter() - started
     return analysis
+
+
+def _known_faults(path: Path, first_ns: int) -> tuple[list[dict[str, Any]], str | None]:
+    """The faults a truth or labels file beside the log records (the report shows them)."""
+    from .evaluation.labels import known_faults  # evaluation builds on this module
+
+    return known_faults(path, first_ns)
 
 
 def _damage_warnings(path: Path, plan: FramePlan) -> list[str]:

@@ -234,3 +234,28 @@ def test_the_shipped_monitors_can_be_named(tiny_monitors: dict[str, Path], tmp_p
     assert result.exit_code == 0, result.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["models"]["cfam"]["sha256"] == path_sha256(CFAM)
+
+
+def test_known_faults_beside_the_log_are_shown_not_judged(
+    tiny_monitors: dict[str, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    log = tmp_path / "drive.mcap"
+    shutil.copy(tiny_monitors["nominal"], log)
+    (tmp_path / "drive.mcap.labels.csv").write_text(
+        "start,end,fault_class,note\n3.0,5.0,controller,driver took over\n"
+    )
+    out = tmp_path / "r"
+    code, _, stderr = analyze(tiny_monitors, [log], out)
+    assert code == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert_valid_summary(summary)
+    assert summary["known_faults"]["source"] == "drive.mcap.labels.csv"
+    (fault,) = summary["known_faults"]["faults"]
+    assert (fault["start_s"], fault["end_s"], fault["fault_class"]) == (3.0, 5.0, "controller")
+    assert "Known faults" in (out / "index.html").read_text()
+    code, _, _ = analyze(tiny_monitors, [tiny_monitors["faulty"]], tmp_path / "f")
+    truth = json.loads((tmp_path / "f" / "summary.json").read_text())["known_faults"]
+    assert truth["source"] == "late-right.mcap.truth.json"
+    assert [f["kind"] for f in truth["faults"]] == ["late-right"]

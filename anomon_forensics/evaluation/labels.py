@@ -89,3 +89,30 @@ def read_labels(path: Path, first_ns: int) -> list[dict[str, Any]]:
             }
         )
     return faults
+
+
+def truth_path(log: Path) -> Path:
+    """Where the simulator writes a drive's truth: beside it, ``LOG.truth.json``."""
+    return log.with_name(log.name + ".truth.json")
+
+
+def read_truth(log: Path) -> dict[str, Any]:
+    path = truth_path(log)
+    try:
+        truth = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise UsageError(f"{path}: not a readable simulator truth file ({err})") from None
+    if not isinstance(truth, dict) or not {"scenario", "fault_intervals"} <= truth.keys():
+        raise UsageError(f"{path}: not a simulator truth file (no scenario or fault_intervals)")
+    return truth
+
+
+def known_faults(log: Path, first_ns: int) -> tuple[list[dict[str, Any]], str | None]:
+    """The faults known to lie in a drive, from its simulator truth or its labels file, and
+    which file said so (None: neither is there)."""
+    if truth_path(log).is_file():
+        return list(read_truth(log)["fault_intervals"]), truth_path(log).name
+    labels = labels_path(log)
+    if labels is not None:
+        return read_labels(labels, first_ns), labels.name
+    return [], None

@@ -7,7 +7,6 @@ again and their scores are placed on the analysis frames by stamp.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ from anomon_forensics.pipeline import analyze_drive
 from anomon_forensics.scoring.dssim import SfamMonitor
 from anomon_forensics.scoring.energy import CfamMonitor
 
-from .labels import labels_path, read_labels
+from .labels import labels_path, read_labels, read_truth, truth_path
 
 #: Besides each channel's own rule, ``evaluate`` scores the paper's rule under this name.
 KOFN_SUFFIX = " (k-of-n)"
@@ -94,21 +93,6 @@ class EvaluationSet:
         ]
         joined = np.concatenate(values) if values else np.zeros(0)
         return joined[np.isfinite(joined)]
-
-
-def truth_path(log: Path) -> Path:
-    return log.with_name(log.name + ".truth.json")
-
-
-def read_truth(log: Path) -> dict[str, Any]:
-    path = truth_path(log)
-    try:
-        truth = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise UsageError(f"{path}: not a readable simulator truth file ({err})") from None
-    if not isinstance(truth, dict) or not {"scenario", "fault_intervals"} <= truth.keys():
-        raise UsageError(f"{path}: not a simulator truth file (no scenario or fault_intervals)")
-    return truth
 
 
 def _on_frames(

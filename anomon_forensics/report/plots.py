@@ -63,11 +63,13 @@ def timeline(
     monitors: Sequence[tuple[str, npt.NDArray[np.float64], float, npt.NDArray[np.bool_]]],
     incidents: Sequence[tuple[float, float]] = (),
     cusum: Sequence[bool] = (),
+    known: Sequence[tuple[float, float, str]] = (),
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
     threshold, trigger) per monitor; ``cusum``: per monitor, whether its line is a CUSUM's
-    reference level (frames over it add evidence) rather than a k-of-n threshold."""
+    reference level (frames over it add evidence) rather than a k-of-n threshold; ``known``:
+    (start, end, kind) of the faults a truth or labels file records, hatched on every row."""
     rows = 1 + len(monitors)
     span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
     figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows), layout="constrained")
@@ -78,6 +80,17 @@ def timeline(
     for start, end in incidents:
         for axis in axes:
             axis.axvspan(start, end, color="orange", alpha=0.15, lw=0)
+    for start, end, kind in known:
+        for axis in axes:
+            axis.axvspan(start, end, facecolor="none", edgecolor="grey", hatch="//", lw=0)
+        axes[0].annotate(
+            f"known: {kind}",
+            (start, 1.0),
+            xycoords=("data", "axes fraction"),
+            va="bottom",
+            fontsize=8,
+            color="dimgrey",
+        )
     kinds = list(cusum) + [False] * (len(monitors) - len(cusum))
     for axis, (name, deviation, threshold, fired), evidence in zip(
         axes[1:], monitors, kinds, strict=True

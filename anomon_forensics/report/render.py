@@ -129,10 +129,25 @@ def build_summary(
             "data_quality": plan.quality.as_dict(),
             "warnings": analysis.warnings,
             "examined": analysis.examination().as_dict(),
+            "known_faults": {
+                "source": analysis.known_faults_source,
+                "faults": [_known_fault(f, start) for f in analysis.known_faults],
+            },
             "verdict": analysis.verdict(),
             "command": command,
         }
     )
+
+
+def _known_fault(fault: dict[str, Any], first_ns: int) -> dict[str, Any]:
+    return {
+        "kind": fault["kind"],
+        "fault_class": fault["fault_class"],
+        "start_ns": int(fault["start_ns"]),
+        "end_ns": int(fault["end_ns"]),
+        "start_s": round((int(fault["start_ns"]) - first_ns) / 1e9, 6),
+        "end_s": round((int(fault["end_ns"]) - first_ns) / 1e9, 6),
+    }
 
 
 def library_versions() -> dict[str, str]:
@@ -341,7 +356,12 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
         for channel in channels.values()
     ]
     spans = [(i.start_s, i.end_s) for i in analysis.incidents]
-    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans, cusum)
+    first = int(analysis.plan.stamp_ns[0]) if len(analysis.plan) else 0
+    known = [
+        ((int(f["start_ns"]) - first) / 1e9, (int(f["end_ns"]) - first) / 1e9, str(f["kind"]))
+        for f in analysis.known_faults
+    ]
+    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans, cusum, known)
     figure.savefig(figures / "timeline.png", dpi=100)
 
 
