@@ -333,7 +333,14 @@ FalseAlarmsPerHour = Annotated[
         "(each monitor takes half).",
     ),
 ]
-WindowSize = Annotated[int, typer.Option("--window", help="n of the k-of-n trigger.")]
+WindowSize = Annotated[
+    int,
+    typer.Option(
+        "--window",
+        help="The k-of-n rule's window, N frames (calibration picks K; analyze --window K/N "
+        "uses a rule of your own).",
+    ),
+]
 
 
 def _check_device(device: str) -> None:
@@ -705,7 +712,10 @@ def analyze_command(
     ] = None,
     window: Annotated[
         str | None,
-        typer.Option("--window", help="Use the k-of-n rule with this window, K/N frames."),
+        typer.Option(
+            "--window",
+            help="The k-of-n rule's window: alarm on K of N frames over the threshold (K/N).",
+        ),
     ] = None,
     trigger: Annotated[
         str | None,
