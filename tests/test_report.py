@@ -72,6 +72,12 @@ def test_the_report_is_written_from_the_analysis_alone(analysis: Analysis, tmp_p
         assert all(incident.start_index <= p <= incident.end_index for p in evidence.positions)
         for kind in ("frames", "cfam", "sfam"):
             assert f"incident_{incident.id}_{kind}.png" in figures
+        assert f"incident_{incident.id}_clip.gif" in figures
+        from PIL import Image
+
+        with Image.open(out / "figures" / f"incident_{incident.id}_clip.gif") as clip:
+            assert clip.n_frames == len(evidence.clip) > len(evidence.positions)
+        assert evidence.clip_positions[0] < incident.start_index  # a second before it
         if evidence.predicted_at:
             assert f"incident_{incident.id}_prediction.png" in figures
             assert evidence.predicted[0].shape == evidence.real[0].shape

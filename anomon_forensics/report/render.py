@@ -27,6 +27,7 @@ from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
 
 from . import plots
+from .clip import write_clip
 from .results_mcap import write_results_mcap
 
 SCHEMA_VERSION = 1
@@ -277,6 +278,17 @@ def _incident_figures(analysis: Analysis, figures: Path) -> list[dict[str, Any]]
             name = f"incident_{incident.id}_frames.png"
             plots.frame_strip(evidence.frames, titles).savefig(figures / name, dpi=100)
             items.append({"title": "Frames across the incident", "file": name})
+            if evidence.clip:
+                name = f"incident_{incident.id}_clip.gif"
+                clip_times = [float(t_s[p]) for p in evidence.clip_positions]
+                inside = [
+                    incident.start_index <= p <= incident.end_index for p in evidence.clip_positions
+                ]
+                step = np.diff(clip_times).mean() if len(clip_times) > 1 else 0.05
+                write_clip(
+                    evidence.clip, clip_times, inside, max(20, round(1000 * step)), figures / name
+                )
+                items.append({"title": "The incident as a clip (red: inside it)", "file": name})
             for key, ylabel, label in (
                 ("cfam", "energy", "CFAM energy curves (Figs. 5-6)"),
                 ("sfam", "DSSIM", "SFAM DSSIM curves (Figs. 8-9)"),
