@@ -309,6 +309,7 @@ class Drive:
     def __init__(self, path: Path | str, **options: Any) -> None:
         self.path = Path(path)
         self.reader = open_log(self.path)
+        self._undecodable: set[int] = set()  # camera message ordinals that did not decode
         try:
             self.plan = build_plan(self.reader, **options)
         except BaseException:
@@ -358,7 +359,9 @@ class Drive:
                     buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
                 picked.append(position)
             except (ImageError, DecodeError, KeyError, ValueError):
-                plan.quality.undecodable_frames += 1
+                # Counted once per frame, however many passes (scoring, evidence) meet it.
+                self._undecodable.add(int(plan.ordinal[position]))
+                plan.quality.undecodable_frames = len(self._undecodable)
             position += 1
             if len(picked) == batch_size:
                 yield self._batch(picked, buffers, size)
