@@ -9,8 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import UsageError
-from .folders import atomic_file
+from .folders import atomic_file, check_own_file
 
 SUITE_NAME = "anomon-forensics"
 
@@ -50,17 +49,15 @@ def incident_line(incident: dict[str, Any]) -> str:
 
 def check_junit_target(path: Path) -> None:
     """Refuse a ``--junit`` path holding anything but a JUnit file this tool wrote."""
-    if path.is_symlink() or (path.exists() and not path.is_file()):
-        raise UsageError(f"--junit {path}: exists and is not a plain file")
-    if path.exists():
-        try:
-            root = ET.parse(path).getroot()
-        except (ET.ParseError, OSError):
-            root = None
-        if root is None or root.tag != "testsuites" or root.get("name") != SUITE_NAME:
-            raise UsageError(f"--junit {path}: exists and was not written by this tool")
-    if not path.parent.is_dir():
-        raise UsageError(f"--junit {path}: {path.parent} is not a folder")
+    check_own_file(path, "--junit", _is_our_junit)
+
+
+def _is_our_junit(path: Path) -> bool:
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return False
+    return root.tag == "testsuites" and root.get("name") == SUITE_NAME
 
 
 def write_junit(path: Path, results: Sequence[DriveResult], failing: set[str]) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager, suppress
 from glob import escape as glob_escape
 from pathlib import Path
@@ -62,11 +62,7 @@ def remove_dead_partials(target: Path) -> None:
     if not target.parent.is_dir():
         return
     for entry in target.parent.glob(f"{glob_escape(prefix)}*"):
-        try:
-            pid = int(entry.name[len(prefix) :])
-        except ValueError:
-            continue
-        if _pid_alive(pid) or entry.is_symlink():
+        if entry.is_symlink() or not _dead_run(entry.name, prefix):
             continue
         if entry.is_dir():
             shutil.rmtree(entry, ignore_errors=True)
@@ -123,13 +119,28 @@ def _pid_alive(pid: int) -> bool:
 def _remove_dead_staging(folder: Path) -> None:
     """Remove staging folders of this tool left by runs that were killed."""
     for entry in folder.glob(f"{STAGING_PREFIX}*"):
-        try:
-            pid = int(entry.name[len(STAGING_PREFIX) :])
-        except ValueError:
-            continue
         marker = _read_manifest(entry) if entry.is_dir() and not entry.is_symlink() else None
-        if marker is not None and marker.get("kind") == "staging" and not _pid_alive(pid):
+        staging = marker is not None and marker.get("kind") == "staging"
+        if staging and _dead_run(entry.name, STAGING_PREFIX):
             shutil.rmtree(entry, ignore_errors=True)
+
+
+def _dead_run(name: str, prefix: str) -> bool:
+    """Whether ``name`` is ``prefix`` followed by the PID of a process that is gone."""
+    pid = name[len(prefix) :]
+    return pid.isdigit() and not _pid_alive(int(pid))
+
+
+def check_own_file(path: Path, option: str, is_ours: Callable[[Path], bool]) -> None:
+    """Refuse, with one line naming ``option``, to write the file ``path`` over anything
+    ``is_ours`` does not recognise as this tool's (or over a link or a folder), or into a
+    folder that does not exist."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise UsageError(f"{option} {path}: exists and is not a plain file")
+    if path.exists() and not is_ours(path):
+        raise UsageError(f"{option} {path}: exists and was not written by this tool")
+    if not path.parent.is_dir():
+        raise UsageError(f"{option} {path}: {path.parent} is not a folder")
 
 
 def _inside(path: Path, folder: Path) -> bool:

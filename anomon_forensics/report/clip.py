@@ -30,8 +30,8 @@ def write_clip(
         label = f"{t:.2f} s"
         cv2.putText(canvas, label, (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3)
         cv2.putText(canvas, label, (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-        # 64 colours per frame, undithered: 0.57 of the size of the dithered default (466 KB
-        # against 815 KB for a 66-frame clip), and as clear at this size.
+        # 64 colours per frame, undithered: far smaller than the dithered default, and as
+        # clear at this size.
         images.append(Image.fromarray(canvas).quantize(colors=64, dither=Image.Dither.NONE))
     first, *rest = images
     first.save(target, save_all=True, append_images=rest, duration=frame_ms, loop=0)

@@ -19,6 +19,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from anomon_forensics.analysis import Analysis
+from anomon_forensics.folders import check_own_file
 
 LIBRARY = "anomon-forensics results"
 CHANNEL_SCHEMA = "anomon_forensics.ChannelScore"
@@ -155,19 +156,14 @@ def _incident_events(analysis: Analysis) -> list[tuple[int, dict[str, Any]]]:
 
 def check_results_target(path: Path) -> None:
     """Refuse an ``--mcap`` path holding anything but a results MCAP of this tool."""
+    check_own_file(path, "--mcap", _is_our_results)
+
+
+def _is_our_results(path: Path) -> bool:
     from mcap.reader import make_reader
 
-    from anomon_forensics.errors import UsageError
-
-    if path.is_symlink() or (path.exists() and not path.is_file()):
-        raise UsageError(f"--mcap {path}: exists and is not a plain file")
-    if path.exists():
-        try:
-            with path.open("rb") as stream:
-                library = make_reader(stream).get_header().library
-        except Exception:  # not an MCAP at all
-            library = ""
-        if library != LIBRARY:
-            raise UsageError(f"--mcap {path}: exists and was not written by this tool")
-    if not path.parent.is_dir():
-        raise UsageError(f"--mcap {path}: {path.parent} is not a folder")
+    try:
+        with path.open("rb") as stream:
+            return bool(make_reader(stream).get_header().library == LIBRARY)
+    except Exception:  # not an MCAP at all
+        return False
