@@ -17,7 +17,13 @@ import numpy as np
 import numpy.typing as npt
 
 from .analysis import AnalyzeOptions
-from .detection.calibrate import calibrate_monitor, legacy_fields, resolution_floor, stored_estimate
+from .detection.calibrate import (
+    calibrate_monitor,
+    grid_span,
+    legacy_fields,
+    resolution_floor,
+    stored_estimate,
+)
 from .drive import DriveOptions
 from .errors import UsageError
 from .evaluation.labels import read_truth, truth_path
@@ -105,7 +111,8 @@ def recalibrate(
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored")
     if not any(np.isfinite(d).any() for d in deviations):
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
-    floor = resolution_floor(record) if kind in ("cfam", "sfam") else 0.0
+    monitor = kind in ("cfam", "sfam")
+    floor = resolution_floor(record) if monitor else 0.0
     interval_ns = int(np.median(intervals))
     kept = [c for c in curves if c is not None]
     kept_details = [d for d in details if d is not None]
@@ -117,6 +124,7 @@ def recalibrate(
         floor=floor,
         window=window,
         details=kept_details if len(kept_details) == len(details) else None,
+        reach=grid_span(record) if monitor else None,
     )
     new = {key: value for key, value in record.items() if key not in _HEADER}
     previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}

@@ -11,7 +11,7 @@ from conftest import SMALL, WINDY, assert_nested_close
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
-from anomon_forensics.detection.calibrate import calibrate_monitor, resolution_floor
+from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
 from anomon_forensics.models.checkpoint import save_model
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
@@ -87,10 +87,11 @@ def test_calibrate_sets_the_threshold_on_the_drives_as_analyze_scores_them(
     arrays = [np.load(tmp_path / name / "curves.npz") for name in ("a", "b")]
     curves = [a["sfam_dssim"] for a in arrays]
     details = [a["sfam_detail"] for a in arrays]
-    floor = resolution_floor(torch.load(setup["sfam"], weights_only=True))
+    trained = torch.load(setup["sfam"], weights_only=True)
+    floor, reach = resolution_floor(trained), grid_span(trained)
     interval = record["window"]["interval_ns"]
     expected = calibrate_monitor(
-        deviations, curves, interval, 4.0, floor=floor, window=6, details=details
+        deviations, curves, interval, 4.0, floor=floor, window=6, details=details, reach=reach
     )
     assert_nested_close(record["detection"], expected)
     kofn = expected["deviation"]["k-of-n"]["trigger"]

@@ -284,3 +284,34 @@ def test_a_monitor_section_round_trips_through_the_model_record() -> None:
     assert sum(targets) == pytest.approx(0.5)
     legacy = stored_rule({"threshold": 0.2, "window": {"k": 3, "n": 10}})
     assert legacy == TriggerRule("k-of-n", 0.2, 0.0, 3, 10, None)
+
+
+def _heavy_tailed(rng: np.random.Generator, frames: int) -> np.ndarray:
+    """Small deviations with rare long excursions (a monitor unsure in sharp bends): a
+    low CUSUM reference gathers huge nominal evidence there."""
+    score = np.abs(rng.normal(0.0, 0.005, frames))
+    for start in rng.choice(frames - 40, 4, replace=False):
+        score[start : start + 30] += rng.uniform(0.05, 0.15)
+    return score
+
+
+def test_a_rule_no_fault_can_set_off_is_not_chosen() -> None:
+    rng = np.random.default_rng(11)
+    drives = [_heavy_tailed(rng, 2400) for _ in range(4)]  # 8 min at 20 Hz
+    unbounded = calibrate_channel(drives, INTERVAL_NS, 0.25)
+    reach = 0.25  # no deviation of a fault exceeds the candidate grid's span
+    bounded = calibrate_channel(drives, INTERVAL_NS, 0.25, reach=reach)
+    assert bounded.sensitivity <= reach
+    assert bounded.sensitivity <= unbounded.sensitivity
+    # a fault at the reach, held for a second, alarms
+    fault = np.concatenate([np.abs(rng.normal(0, 0.005, 200)), np.full(20, reach)])
+    assert bounded.rule.fires(fault)[-1]
+
+
+def test_a_channel_that_cannot_reach_its_level_says_so() -> None:
+    rng = np.random.default_rng(12)
+    drives = [_heavy_tailed(rng, 2400) for _ in range(4)]
+    result = calibrate_channel(drives, INTERVAL_NS, 0.25, reach=0.01)
+    assert result.sensitivity > 0.01
+    assert not result.estimate.supported
+    assert "can be set off by a fault" in result.estimate.note

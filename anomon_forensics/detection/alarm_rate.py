@@ -3,7 +3,12 @@
 For each candidate rule (CUSUM at several reference levels, or k-of-n for every k), the
 alarm level is set where the tail fitted to the nominal evidence's episode peaks (``tail.py``)
 expects the target rate; of those, the rule most sensitive to a persistent fault is kept: the
-one alarming on the smallest constant score within :data:`HORIZON_S`. The estimate is stored
+one alarming on the smallest constant score within :data:`HORIZON_S`. Rules whose tail could
+be fitted (enough episodes to extrapolate) are preferred to those set above the highest peak
+by a margin, and rules a fault can set off to those it cannot: a rule alarming only on scores
+beyond the channel's ``reach`` (for a monitor, its candidate grid's span: no recorded command
+inside the grid lies farther from the curve's minimum) would never fire, whatever its
+estimate says. The estimate is stored
 with a bootstrap interval, the minutes of driving it rests on, and a leave-one-drive-out check
 (each drive in turn is left out, the rest calibrate, and its alarms are counted).
 """
@@ -25,8 +30,11 @@ FloatArray = npt.NDArray[np.float64]
 
 #: A persistent fault should alarm within this time: the sensitivity the rules are ranked by.
 HORIZON_S = 1.0
-#: CUSUM reference levels tried, as quantiles of the nominal frames' scores.
-CUSUM_QUANTILES = (0.8, 0.9, 0.95)
+#: CUSUM reference levels tried, as quantiles of the nominal frames' scores. A high reference
+#: makes nominal excursions short, so the level over it stays low and a large fault alarms
+#: at once; a low one gathers a small persistent excess. Which wins depends on the monitor and
+#: the vehicle, so all are tried.
+CUSUM_QUANTILES = (0.8, 0.9, 0.95, 0.98, 0.99, 0.995)
 #: The CUSUM must gather at least this much evidence (in reference units) to alarm.
 MIN_CUSUM_LEVEL = 1.0
 #: k-of-n episodes are runs of the window's k-th largest score over this quantile of it.
@@ -190,16 +198,24 @@ def calibrate_channel(
     rule: str = "cusum",
     floor: float = 0.0,
     window: int = 10,
+    reach: float | None = None,
 ) -> ChannelCalibration:
     """Calibrate ``rule`` on the nominal ``scores`` (one ``(F,)`` array per drive, NaN where
     unscored) for ``per_hour`` false alarms per hour; no reference or threshold under
-    ``floor``."""
+    ``floor``; ``reach``: the largest score a fault can give the channel (None: unbounded)."""
     drives = [np.asarray(s, dtype=np.float64) for s in scores if np.isfinite(s).any()]
     if not drives:
         raise ValueError("no scored nominal frame to calibrate on")
     frames_per_horizon = HORIZON_S * 1e9 / interval_ns
     candidates = _fit(drives, rule, per_hour, floor, interval_ns, window)
-    best = min(candidates, key=lambda c: _sensitivity(c.rule, frames_per_horizon))
+
+    def preference(candidate: _Candidate) -> tuple[bool, bool, float]:
+        sensitivity = _sensitivity(candidate.rule, frames_per_horizon)
+        beyond = reach is not None and sensitivity > reach
+        return beyond, not candidate.tail.fitted, sensitivity
+
+    best = min(candidates, key=preference)
+    sensitivity = _sensitivity(best.rule, frames_per_horizon)
     level = best.rule.level if rule == "cusum" else best.rule.reference
     tail = best.tail
     expected = tail.rate(level)
@@ -220,8 +236,15 @@ def calibrate_channel(
         note="",
     )
     note = support_note(estimate, tail.fitted, int(tail.peaks.size))
+    if reach is not None and sensitivity > reach:  # the worse news: faults will be missed
+        note = (
+            f"no rule reaching {estimate.target_per_hour:g} false alarm(s) per hour can be set "
+            f"off by a fault: alarming within {HORIZON_S:g} s needs a persistent score of "
+            f"{sensitivity:.3g}, more than the {reach:.3g} this channel can reach; calibrate on "
+            "more nominal driving or allow more false alarms"
+        )
     estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})
-    return ChannelCalibration(best.rule, estimate, _sensitivity(best.rule, frames_per_horizon))
+    return ChannelCalibration(best.rule, estimate, sensitivity)
 
 
 def support_note(estimate: FalseAlarmEstimate, fitted: bool, episodes: int) -> str:

@@ -36,6 +36,13 @@ def resolution_floor(record: Mapping[str, Any]) -> float:
     return (float(steering["high"]) - float(steering["low"])) / (int(steering["grid_size"]) - 1)
 
 
+def grid_span(record: Mapping[str, Any]) -> float:
+    """The span of a monitor's candidate grid: no recorded command inside it lies farther
+    from a curve's minimum, so no deviation of a fault within it exceeds this."""
+    steering = record["steering"]
+    return float(steering["high"]) - float(steering["low"])
+
+
 def calibrate_monitor(
     deviations: Sequence[FloatArray],
     curves: Sequence[npt.NDArray[np.floating]] | None,
@@ -45,10 +52,12 @@ def calibrate_monitor(
     floor: float = 0.0,
     window: int = 10,
     details: Sequence[FloatArray] | None = None,
+    reach: float | None = None,
 ) -> dict[str, Any]:
     """The ``detection`` section of a model file, from nominal drives: ``deviations`` one
     ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel) and
     ``details`` their ``(F,)`` image detail (None: the sensor channel reads the curves only).
+    ``reach``: the largest deviation a fault can show (:func:`grid_span`; None: unbounded).
     ``per_hour``: false alarms per hour of an analysis with both monitors, all channels."""
     per_hour = per_hour * MONITOR_SHARE
     share = DEVIATION_SHARE if curves is not None else 1.0
@@ -57,7 +66,13 @@ def calibrate_monitor(
         "rule": DEFAULT_RULE,
         "deviation": {
             rule: calibrate_channel(
-                deviations, interval_ns, per_hour * share, rule=rule, floor=floor, window=window
+                deviations,
+                interval_ns,
+                per_hour * share,
+                rule=rule,
+                floor=floor,
+                window=window,
+                reach=reach,
             ).as_dict()
             for rule in RULES
         },

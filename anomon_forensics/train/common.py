@@ -126,10 +126,12 @@ def held_back_detection(
     floor: float,
     window: int,
     detail: npt.NDArray[np.float64],
+    reach: float | None = None,
 ) -> dict[str, Any]:
     """The ``detection`` section calibrated on held-back frames ``(V,)`` in time order, split
     by the log they come from (``log_index``) so that no trigger spans two drives; ``detail
-    (V,)``: the image detail of the frame each score sits on."""
+    (V,)``: the image detail of the frame each score sits on; ``reach``: the candidate grid's
+    span."""
     logs = np.unique(log_index)
     parts = [log_index == log for log in logs]
     return calibrate_monitor(
@@ -140,4 +142,5 @@ def held_back_detection(
         floor=floor,
         window=window,
         details=[detail[p] for p in parts],
+        reach=reach,
     )

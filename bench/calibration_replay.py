@@ -1,0 +1,287 @@
+"""Calibration and trigger rules replayed on scores kept from one scoring pass, per vehicle.
+
+    python bench/calibration_replay.py [--vehicles sedan van shuttle compact]
+
+Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
+scores takes seconds. This bench scores each drive once (cached under
+``bench/_data/replay/<vehicle>/``), then runs ``detection.calibrate_monitor`` on the
+calibration drives exactly as ``anomon-forensics calibrate`` does, and applies the triggers
+to the unseen drives exactly as ``evaluate`` does, printing per vehicle and channel:
+
+- the calibrated rule, its sensitivity (smallest constant score alarming within 1 s), the
+  predicted false alarms per hour and whether the calibration called itself supported;
+- false alarms on the unseen nominal drives (measured, per hour);
+- event recall and median latency on the channel's own fault class.
+
+Vehicles and drives: ``sedan`` is the simulator's default with the shipped monitors, the
+calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
+``bench/evaluation.py``; the others are the variants of ``bench/generalisation.py``, whose
+trained models and drives it reads from ``bench/_data/generalisation/<vehicle>/`` (a
+variant not trained there yet is skipped). Nothing here is used to choose a detection
+setting on the unseen drives: they are only counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from anomon_forensics.analysis import AnalyzeOptions
+from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
+from anomon_forensics.detection.triggers import TriggerRule
+from anomon_forensics.evaluation.labels import read_truth
+from anomon_forensics.evaluation.metrics import alarm_onsets, event_outcome
+from anomon_forensics.evaluation.table import GRACE_S
+from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.monitors import from_record
+from anomon_forensics.pipeline import analyze_drive
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+CACHE = ROOT / "bench" / "_data" / "replay"
+#: The fault class each channel is meant to catch.
+OWN_CLASS = {"cfam": "controller", "sfam": "system", "sensor": "sensor"}
+
+
+@dataclass
+class Drive:
+    """One monitor's scores of one drive: ``deviation``, ``detail``, ``stamp_ns`` ``(F,)``,
+    ``curves (F, N)``, its frame interval, SFAM's step in frames, and the truth's faults."""
+
+    deviation: npt.NDArray[np.float64]
+    curves: npt.NDArray[np.float32]
+    detail: npt.NDArray[np.float64]
+    stamp_ns: npt.NDArray[np.int64]
+    interval_ns: int
+    lag: int
+    faults: list[dict[str, Any]]
+
+
+def vehicle_sets(vehicle: str) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
+    """The vehicle's model files, calibration drives and evaluation drives (None: the
+    variant has no trained models yet)."""
+    if vehicle == "sedan":
+        from evaluation import evaluation_set
+
+        from anomon_forensics.shipped import CFAM, SFAM, calibration_drives
+
+        return (
+            {"cfam": CFAM, "sfam": SFAM},
+            calibration_drives(ROOT / "bench" / "_data" / "shipped"),
+            (evaluation_set()),
+        )
+    import generalisation
+
+    folder = generalisation.DATA / vehicle
+    models = {k: folder / "models" / f"{k}.pt" for k in ("cfam", "sfam")}
+    models = {k: p for k, p in models.items() if p.is_file()}
+    if not models:
+        return None
+    sets = generalisation.drives(folder, vehicle, 16.0, 2)
+    return models, sets["calibration"], sets["evaluation"]
+
+
+def _score(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[str, Drive]:
+    analysis = analyze_drive(log, models.get("cfam"), models.get("sfam"), AnalyzeOptions())
+    truth = read_truth(log)["fault_intervals"]
+    out = {}
+    for name in names:
+        result = analysis.monitors[name]
+        out[name] = Drive(
+            result.deviation,
+            result.curves,
+            result.detail,
+            analysis.plan.stamp_ns,
+            analysis.frame_interval_ns,
+            analysis.sfam_stride if name == "sfam" else 1,
+            list(truth),
+        )
+    return out
+
+
+def _save(path: Path, drive: Drive) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        path,
+        deviation=drive.deviation,
+        curves=drive.curves,
+        detail=drive.detail,
+        stamp_ns=drive.stamp_ns,
+        meta=np.array(json.dumps([drive.interval_ns, drive.lag, drive.faults])),
+    )
+
+
+def _load(path: Path) -> Drive:
+    with np.load(path) as data:
+        interval, lag, faults = json.loads(str(data["meta"]))
+        return Drive(
+            data["deviation"],
+            data["curves"],
+            data["detail"],
+            data["stamp_ns"],
+            interval,
+            lag,
+            faults,
+        )
+
+
+def scored(vehicle: str) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
+    """Per monitor: its record and its calibration drives' scores (each scored alone, as
+    ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
+    as ``evaluate`` does). Cached."""
+    sets = vehicle_sets(vehicle)
+    if sets is None:
+        return None
+    paths, calibration, evaluation = sets
+    records = {k: load_model(p, (k,)) for k, p in paths.items()}
+    loaded = {k: from_record(r, "cpu", paths[k]) for k, r in records.items()}
+    folder = CACHE / vehicle
+    monitors = {k: {"record": r, "calibration": []} for k, r in records.items()}
+    for name in records:
+        for log in calibration:
+            cache = folder / "calibration" / name / f"{log.stem}.npz"
+            if not cache.is_file():
+                _save(cache, _score(log, {name: loaded[name]}, (name,))[name])
+            monitors[name]["calibration"].append(_load(cache))
+    unseen: dict[str, list[Drive]] = {k: [] for k in records}
+    for log in evaluation:
+        caches = {k: folder / "evaluation" / k / f"{log.stem}.npz" for k in records}
+        if not all(c.is_file() for c in caches.values()):
+            for name, drive in _score(log, loaded, tuple(records)).items():
+                _save(caches[name], drive)
+        for name, cache in caches.items():
+            unseen[name].append(_load(cache))
+        print(f"  scored {log.name}", file=sys.stderr, flush=True)
+    return monitors, unseen
+
+
+def _outcomes(
+    drives: list[Drive], fires: list[npt.NDArray[np.bool_]], fault_class: str
+) -> dict[str, Any]:
+    grace = int(GRACE_S * 1e9)
+    hits, latencies, windows = 0, [], 0
+    for drive, fired in zip(drives, fires, strict=True):
+        for fault in drive.faults:
+            if fault.get("fault_class") != fault_class:
+                continue
+            windows += 1
+            outcome = event_outcome(
+                fired, drive.stamp_ns, int(fault["start_ns"]), int(fault["end_ns"]), grace
+            )
+            if outcome.detected:
+                hits += 1
+                latencies.append(outcome.latency_s)
+    nominal = [f for d, f in zip(drives, fires, strict=True) if not d.faults]
+    hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
+    alarms = sum(alarm_onsets(f) for f in nominal)
+    return {
+        "detected": f"{hits}/{windows}",
+        "median_latency_s": float(np.median(latencies)) if latencies else None,
+        "false_alarms": alarms,
+        "per_hour": alarms / hours if hours else None,
+    }
+
+
+def replay(vehicle: str, per_hour: float) -> list[dict[str, Any]]:
+    found = scored(vehicle)
+    if found is None:
+        print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
+        return []
+    monitors, unseen = found
+    from anomon_forensics.detection.sensor import SensorNorm
+
+    rows = []
+    sensor_fires: list[list[npt.NDArray[np.bool_]]] = []
+    sensor_predicted = 0.0
+    for name, part in monitors.items():
+        record, drives = part["record"], part["calibration"]
+        detection = calibrate_monitor(
+            [d.deviation for d in drives],
+            [d.curves for d in drives],
+            int(np.median([d.interval_ns for d in drives])),
+            per_hour,
+            floor=resolution_floor(record),
+            reach=grid_span(record),
+            details=[d.detail for d in drives],
+        )
+        rule_name = detection["rule"]
+        evaluated = unseen[name]
+        for channel in ("deviation", "sensor"):
+            stored = detection[channel][rule_name]
+            rule = TriggerRule.from_dict(stored["trigger"])
+            if channel == "deviation":
+                scores = [d.deviation for d in evaluated]
+            else:
+                norm = SensorNorm.from_dict(detection["sensor"]["norm"])
+                scores = [norm.score(d.curves, d.lag, d.detail) for d in evaluated]
+            fires = [
+                rule.at_interval(d.interval_ns).fires(s)
+                for d, s in zip(evaluated, scores, strict=True)
+            ]
+            label = name if channel == "deviation" else f"{name}-sensor"
+            estimate = stored["false_alarms"]
+            if channel == "sensor":
+                sensor_fires.append(fires)
+                sensor_predicted += estimate["per_hour"]
+            rows.append(
+                {
+                    "vehicle": vehicle,
+                    "channel": label,
+                    "rule": rule.describe(),
+                    "sensitivity": stored["sensitivity"],
+                    "predicted_per_hour": estimate["per_hour"],
+                    "supported": estimate["supported"],
+                    "note": estimate["note"],
+                    **_outcomes(
+                        evaluated, fires, OWN_CLASS[name if channel == "deviation" else "sensor"]
+                    ),
+                }
+            )
+    if sensor_fires:  # the channel alarms when any monitor's part does, as in ``analyze``
+        drives = next(iter(unseen.values()))
+        either = [np.logical_or.reduce(parts) for parts in zip(*sensor_fires, strict=True)]
+        rows.append(
+            {
+                "vehicle": vehicle,
+                "channel": "sensor",
+                "rule": "any part",
+                "sensitivity": float("nan"),
+                "predicted_per_hour": sensor_predicted,
+                "supported": all(r["supported"] for r in rows if r["channel"].endswith("-sensor")),
+                "note": "",
+                **_outcomes(drives, either, "sensor"),
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", nargs="+", default=["sedan", "van", "shuttle", "compact"])
+    parser.add_argument("--false-alarms-per-hour", type=float, default=1.0)
+    args = parser.parse_args()
+    for vehicle in args.vehicles:
+        for row in replay(vehicle, args.false_alarms_per_hour):
+            latency = row["median_latency_s"]
+            print(
+                f"{row['vehicle']:8} {row['channel']:12} {row['rule']:38} "
+                f"sens {row['sensitivity']:.3g}  predicted {row['predicted_per_hour']:.2g}/h "
+                f"{'supported' if row['supported'] else 'UNSUPPORTED'}  "
+                f"measured {row['false_alarms']} ({row['per_hour']:.2g}/h)  "
+                f"own faults {row['detected']}"
+                + (f" at {latency:.2f} s" if latency is not None else ""),
+                flush=True,
+            )
+            if row["note"]:
+                print(f"         note: {row['note']}")
+
+
+if __name__ == "__main__":
+    main()
