@@ -20,6 +20,7 @@ from . import __version__
 
 if TYPE_CHECKING:
     from .drive import DriveOptions
+    from .pipeline import Executor
 
 app = typer.Typer(
     name="anomon-forensics",
@@ -402,6 +403,8 @@ def train_cfam_command(
             from .errors import UsageError
 
             raise UsageError(str(err)) from None
+    if not _first_rank():  # under torchrun the first process reports for all
+        return
     losses = payload["provenance"]["final_losses"]
     _echo(
         f"wrote {out}: CFAM trained on {payload['provenance']['training_frames']} frames, "
@@ -409,6 +412,12 @@ def train_cfam_command(
         "of the steering range; calibrated on the held-back frames:"
     )
     _echo_detection(payload)
+
+
+def _first_rank() -> bool:
+    import os
+
+    return os.environ.get("RANK", "0") == "0"
 
 
 @train_app.command("sfam")
@@ -760,6 +769,31 @@ def analyze_command(
             "the end).",
         ),
     ] = False,
+    executor: Annotated[
+        str,
+        typer.Option(
+            "--executor",
+            help="Where the logs are analysed: local (one after the other here) or ray (one "
+            "Ray task per log, on --ray-address or a Ray started on this machine).",
+            **_choices("local", "ray"),
+        ),
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address", help="A running Ray cluster (host:6379, ray://host:10001, auto)."
+        ),
+    ] = None,
+    ray_cpus: Annotated[
+        float, typer.Option("--ray-cpus", help="CPUs each Ray task reserves.")
+    ] = 1.0,
+    ray_gpus: Annotated[
+        float, typer.Option("--ray-gpus", help="GPUs each Ray task reserves (with --device cuda).")
+    ] = 0.0,
+    ray_retries: Annotated[
+        int,
+        typer.Option("--ray-retries", help="Times a task lost with its worker is tried again."),
+    ] = 3,
 ) -> None:
     """Score every frame with the monitors, find incidents and write the report."""
     import os
@@ -773,6 +807,7 @@ def analyze_command(
         _check_device(device)
         if junit is not None:
             check_junit_target(junit)
+        runner = _executor(executor, ray_address, ray_cpus, ray_gpus, ray_retries)
         results = analyze_logs(
             logs,
             out,
@@ -794,6 +829,7 @@ def analyze_command(
             results_mcap=results_mcap,
             verbose=VERBOSITY["verbose"],
             live=False if VERBOSITY["quiet"] else None,
+            executor=runner,
         )
         if junit is not None:
             with output_errors(junit):
@@ -807,6 +843,23 @@ def analyze_command(
         raise typer.Exit(2)
     if any(result.verdict in failing for result in results):
         raise typer.Exit(1)
+
+
+def _executor(
+    name: str, address: str | None, cpus: float, gpus: float, retries: int
+) -> Executor | None:
+    """The executor ``--executor`` names (None: this process, one log after the other)."""
+    from .errors import UsageError
+
+    if name not in ("local", "ray"):
+        raise UsageError(f"--executor must be local or ray, not {name!r}")
+    if name == "local":
+        if address is not None:
+            raise UsageError("--ray-address needs --executor ray")
+        return None
+    from .fleet.ray_executor import RayOptions, ray_executor
+
+    return ray_executor(RayOptions(address, cpus, gpus, retries))
 
 
 @app.command("evaluate")

@@ -16,8 +16,9 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -214,6 +215,7 @@ def analyze_logs(
     keep_going: bool = False,
     results_mcap: Path | None = None,
     verbose: bool = False,
+    executor: Executor | None = None,
 ) -> list[DriveResult]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
     ``out/<log name>/`` plus an ``out/index.html`` listing them). Every log, model and output
@@ -261,29 +263,110 @@ def analyze_logs(
         claim_folder(out, "index")
     if live is None:
         live = sys.stderr.isatty() and not os.environ.get("CI")
-    results: list[DriveResult] = []
-    for log, target in zip(logs, targets, strict=True):
-        if log in unreadable:
-            results.append(DriveResult(log, None, error=unreadable[log]))
-            warn(f"error: {unreadable[log]} (skipped; --keep-going)")
-            continue
-        try:
-            summary = _analyze_one(
-                log, target, cfam, sfam, options, models, command, live, echo, warn, verbose
-            )
-        except ForensicsError as err:
+    jobs = [
+        LogJob(log, target, cfam_path, sfam_path, device, options, models, command, verbose)
+        for log, target in zip(logs, targets, strict=True)
+        if log not in unreadable
+    ]
+    outcomes: Iterable[JobOutcome] = (
+        _run_here(jobs, cfam, sfam, live, echo, warn, keep_going)
+        if executor is None
+        else executor(jobs)
+    )
+    for log in unreadable:
+        warn(f"error: {unreadable[log]} (skipped; --keep-going)")
+    done: dict[Path, DriveResult] = {}
+    for job, result, lines in outcomes:
+        for stream, line in lines:
+            (echo if stream == "echo" else warn)(line)
+        if result.error is not None:
             if not keep_going:
-                raise
-            results.append(DriveResult(log, None, error=str(err)))
-            warn(f"error: {err} (skipped; --keep-going)")
-            continue
-        results.append(DriveResult(log, target, summary))
-        if results_mcap is not None:
+                raise JobError(result.error)
+            warn(f"error: {result.error} (skipped; --keep-going)")
+        done[job.target] = result
+        if results_mcap is not None and result.report is not None:
             with output_errors(results_mcap), atomic_file(results_mcap) as tmp:
-                shutil.copyfile(target / "results.mcap", tmp)
+                shutil.copyfile(result.report / "results.mcap", tmp)
+    results = [
+        DriveResult(log, None, error=unreadable[log]) if log in unreadable else done[target]
+        for log, target in zip(logs, targets, strict=True)
+    ]
     if len(logs) > 1:
         write_index(out, names, [result.as_record() for result in results])
     return results
+
+
+@dataclass(frozen=True)
+class LogJob:
+    """Everything needed to analyse one log into its report folder, in any process that can
+    read the log and the model files (so it holds paths, not loaded monitors)."""
+
+    log: Path
+    target: Path
+    cfam_path: Path | None
+    sfam_path: Path | None
+    device: str
+    options: AnalyzeOptions
+    models: dict[str, dict[str, str]]
+    command: str
+    verbose: bool = False
+
+
+#: What running a job gives: its job, its result, and the lines it would have printed
+#: (``("echo" | "warn", text)``), printed by the process that started the run.
+JobOutcome = tuple[LogJob, DriveResult, list[tuple[str, str]]]
+#: Runs jobs and yields their outcomes (in any order), each as soon as it is done.
+Executor = Callable[[list[LogJob]], Iterable[JobOutcome]]
+
+
+class JobError(ForensicsError):
+    """A log of a run could not be analysed (its one-line error)."""
+
+
+def run_job(
+    job: LogJob,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    echo: Callable[[str], None],
+    warn: Callable[[str], None],
+    live: bool = False,
+) -> DriveResult:
+    """Analyse the job's log with the loaded monitors: its result, or the one-line error
+    that stopped it."""
+    try:
+        summary = _analyze_one(
+            job.log,
+            job.target,
+            cfam,
+            sfam,
+            job.options,
+            job.models,
+            job.command,
+            live,
+            echo,
+            warn,
+            job.verbose,
+        )
+    except ForensicsError as err:
+        return DriveResult(job.log, None, error=str(err))
+    return DriveResult(job.log, job.target, summary)
+
+
+def _run_here(
+    jobs: list[LogJob],
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    live: bool,
+    echo: Callable[[str], None],
+    warn: Callable[[str], None],
+    keep_going: bool,
+) -> Iterator[JobOutcome]:
+    """The jobs one after the other in this process, printing as they go."""
+    for job in jobs:
+        result = run_job(job, cfam, sfam, echo, warn, live)
+        yield job, result, []
+        if result.error is not None and not keep_going:
+            return
 
 
 def _analyze_one(

@@ -18,6 +18,7 @@ STAGES = [
     ("analysis", {"analysis"}),
     ("report", {"report"}),
     ("pipeline", {"pipeline"}),
+    ("fleet", {"fleet"}),
 ]
 #: What the report, a pure sink, must never reach for.
 NOT_IN_REPORT = {"ingest", "align", "drive", "scoring", "models", "train", "baselines", "pipeline"}

@@ -1,4 +1,5 @@
-"""The index page of a folder of reports: one row per drive, linking to its report."""
+"""The index page of a folder of reports: one row per drive, linking to its report, and the
+fleet summary beside it (``fleet.py``)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,13 @@ from typing import Any
 
 from anomon_forensics.folders import writing_folder
 
+from .fleet import write_fleet
 from .render import template
 
 
 def write_index(out: Path, names: list[str], summaries: list[dict[str, Any]]) -> None:
-    """Write ``out/index.html`` listing the reports ``out/<name>/`` with their verdicts."""
+    """Write ``out/index.html`` listing the reports ``out/<name>/`` with their verdicts, and
+    ``out/fleet.json`` and ``out/fleet.html`` summarising them."""
     rows = [
         {
             "name": name,
@@ -23,3 +26,4 @@ def write_index(out: Path, names: list[str], summaries: list[dict[str, Any]]) ->
     ]
     with writing_folder(out, "index") as staging:
         (staging / "index.html").write_text(template("index.html.j2").render(rows=rows))
+        write_fleet(staging, names, summaries)

@@ -28,6 +28,7 @@ from .common import (
     restore_best,
 )
 from .data import FrameSet, load_frames
+from .distributed import join_process_group
 from .loop import TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
 
@@ -59,11 +60,17 @@ class CfamTrainer:
         self.frames = frames
         self.options = options
         self.config = CfamConfig.preset(options.preset)
-        self.device = torch.device(options.device)
+        self.ranks = join_process_group(options.device)
+        self.device = torch.device(self.ranks.device(options.device))
         torch.manual_seed(options.seed)
-        self.generator_rng = torch.Generator().manual_seed(options.seed)
+        # Each rank draws its own noise and augmentations (rank 0: a one-process run's).
+        self.generator_rng = torch.Generator().manual_seed(options.seed + self.ranks.rank)
         self.discriminator = Discriminator(self.config).to(self.device)
         self.generator = Generator(self.config).to(self.device)
+        # What training steps run through: the same networks, their gradients averaged over
+        # the ranks when distributed (``distributed.py``).
+        self.d_step = self.ranks.wrap(self.discriminator)
+        self.g_step = self.ranks.wrap(self.generator)
         betas = (0.5, 0.999)
         self.opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=options.lr, betas=betas)
         self.opt_g = torch.optim.Adam(self.generator.parameters(), lr=options.lr, betas=betas)
@@ -84,9 +91,9 @@ class CfamTrainer:
     def train_step(self, u: Tensor, x: Tensor) -> dict[str, float]:
         margin = self.config.margin
         z = self.generator.sample_noise(x.shape[0], self.generator_rng)
-        fake = self.generator(z, x).detach()
-        real_energy = self.discriminator(u, x)
-        fake_energy = self.discriminator(fake, x)
+        fake = self.g_step(z, x).detach()
+        real_energy = self.d_step(u, x)
+        fake_energy = self.d_step(fake, x)
         loss_d = (real_energy + torch.relu(margin - fake_energy)).mean()
         if self.options.contrastive > 0:
             # Commands drawn over the whole range, pushed up by a margin that grows with their
@@ -96,14 +103,13 @@ class CfamTrainer:
             wanted = margin * torch.clamp((other - u).abs() / 0.5, max=1.0)
             loss_d = (
                 loss_d
-                + self.options.contrastive
-                * torch.relu(wanted - self.discriminator(other, x)).mean()
+                + self.options.contrastive * torch.relu(wanted - self.d_step(other, x)).mean()
             )
         self.opt_d.zero_grad(set_to_none=True)
         loss_d.backward()
         self.opt_d.step()
         z = self.generator.sample_noise(x.shape[0], self.generator_rng)
-        loss_g = self.discriminator(self.generator(z, x), x).mean()
+        loss_g = self.d_step(self.g_step(z, x), x).mean()
         self.opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
         self.opt_g.step()
@@ -117,16 +123,16 @@ class CfamTrainer:
         totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
         batches = 0
         for start in range(0, order.size - 1, size):
-            index = order[start : start + size]
-            if index.size < 2:  # batch norm needs two samples
+            batch = order[start : start + size]
+            if batch.size < 2 * self.ranks.world:  # batch norm needs two samples per rank
                 continue
-            losses = self.train_step(*self._batch(index, train=True))
+            losses = self.train_step(*self._batch(self.ranks.shard(batch), train=True))
             for key, value in losses.items():
                 totals[key] += value
             batches += 1
             progress.step(losses)
         self.epoch += 1
-        summary = {k: v / max(batches, 1) for k, v in totals.items()}
+        summary = self.ranks.mean({k: v / max(batches, 1) for k, v in totals.items()})
         summary.update(self.validate())
         self.history.append(summary)
         self.best = keep_if_best(
@@ -200,7 +206,7 @@ def train_cfam(
     check_model_output(out)
     frames = load_frames(paths, size, options.held_back_fraction, drive)
     trainer = CfamTrainer(frames, options)
-    run_epochs(trainer, "cfam", options.epochs, out, frames, options)
+    run_epochs(trainer, "cfam", options.epochs, out, frames, options, trainer.ranks)
     curves, grid_values = trainer.held_back_curves()
     scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
     step = float(grid_values[1] - grid_values[0])  # a curve's resolution: no threshold under it
@@ -213,6 +219,7 @@ def train_cfam(
         step,
         options.window,
         image_detail(frames.images[trainer.val_index]),
+        reach=float(grid_values[-1] - grid_values[0]),
     )
     payload = model_payload(
         config=config.as_dict(),
@@ -232,5 +239,5 @@ def train_cfam(
             "held_back_frames": int(trainer.val_index.size),
         },
     )
-    finish(out, "cfam", payload)
+    finish(out, "cfam", payload, trainer.ranks)
     return payload

@@ -14,6 +14,7 @@ from anomon_forensics.models.checkpoint import save_model
 
 from .common import fingerprint, load_resume, resume_path
 from .data import FrameSet
+from .distributed import Ranks
 from .progress import TrainingProgress
 
 
@@ -62,23 +63,33 @@ def run_epochs(
     out: Path,
     frames: FrameSet,
     options: TrainOptions,
+    ranks: Ranks | None = None,
 ) -> None:
     """Train ``trainer`` up to ``epochs``, resuming from ``OUT.resume.pt`` when it belongs
-    to the same logs and options, saving it after every epoch; then keep the best epoch."""
-    device = torch.device(options.device)
+    to the same logs and options, saving it after every epoch; then keep the best epoch.
+    Of several ranks, only the first prints and saves."""
+    ranks = ranks or Ranks()
+    device = torch.device(ranks.device(options.device))
     resume, expected = resume_path(out), fingerprint(frames, options)
     state = load_resume(out, expected, device)
     if state is not None:
         trainer.restore(state)
-    with TrainingProgress(name, epochs, trainer.batches_per_epoch(), options.quiet) as bar:
+    quiet = options.quiet or not ranks.main
+    with TrainingProgress(name, epochs, trainer.batches_per_epoch(), quiet) as bar:
         while trainer.epoch < epochs:
             summary = trainer.run_epoch(bar)
             bar.epoch(trainer.epoch, summary)
-            torch.save({**trainer.state(), "fingerprint": expected}, resume)
+            if ranks.main:
+                torch.save({**trainer.state(), "fingerprint": expected}, resume)
     trainer.use_best()
 
 
-def finish(out: Path, kind: str, payload: dict[str, Any]) -> None:
-    """Write the model file atomically and remove the run's resume file."""
-    save_model(out, kind, payload)
-    resume_path(out).unlink(missing_ok=True)
+def finish(out: Path, kind: str, payload: dict[str, Any], ranks: Ranks | None = None) -> None:
+    """Write the model file atomically and remove the run's resume file (of several ranks,
+    the first does, and the others wait for it)."""
+    ranks = ranks or Ranks()
+    if ranks.main:
+        save_model(out, kind, payload)
+        resume_path(out).unlink(missing_ok=True)
+    if ranks.distributed:
+        torch.distributed.barrier()

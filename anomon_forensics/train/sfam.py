@@ -46,6 +46,7 @@ from .common import (
     restore_best,
 )
 from .data import FrameSet, load_frames
+from .distributed import join_process_group
 from .loop import TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
 
@@ -317,6 +318,11 @@ def train_sfam(
         raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
     if options.stride < 0:
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
+    if join_process_group(options.device).distributed:
+        raise UsageError(
+            "train sfam runs in one process; start it without torchrun (train cfam runs "
+            "distributed)"
+        )
     config = SfamConfig.preset(options.preset)
     check_model_output(out)
     frames = load_frames(paths, (config.width, config.height), options.held_back_fraction, drive)
@@ -341,6 +347,7 @@ def train_sfam(
         options.window,
         # Each score sits on the frame it predicts, one stride after its end.
         image_detail(frames.images[held["ends"][at_stride] + options.stride]),
+        reach=float(held["grid"][-1] - held["grid"][0]),
     )
     payload = model_payload(
         config=config.as_dict(),

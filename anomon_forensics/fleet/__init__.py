@@ -1,0 +1,1 @@
+"""Fleets of logs: analysis spread over a Ray cluster, and the fleet's summary."""

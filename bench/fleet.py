@@ -1,0 +1,78 @@
+"""A fleet of drives analysed one after the other and on a local Ray, in the same run.
+
+    python bench/fleet.py [--drives 32] [--seconds 10] [--cpus N]
+
+Simulates (once, into ``bench/_data/fleet/``) ``--drives`` nominal and faulty drives of
+``--seconds`` each, analyses them with the shipped CFAM and SFAM with ``analyze``'s default
+executor (one log after the other in one process, torch using every core) and with
+``--executor ray`` (one task per log, one CPU each, a Ray of ``--cpus`` CPUs started for the
+run), checks that both runs wrote the same summaries, and prints both wall times and their
+ratio (the speed-up; the ideal is about the number of cores, less Ray's start-up and the
+parallelism torch already finds inside one process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from anomon_forensics.fleet.ray_executor import RayOptions, ray_executor
+from anomon_forensics.pipeline import analyze_logs
+from anomon_forensics.shipped import CFAM, SFAM
+from anomon_forensics.simulate import SimConfig, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "bench" / "_data" / "fleet"
+SCENARIOS = ("nominal", "late-right", "actuator-stuck", "frozen-camera")
+
+
+def fleet(count: int, seconds: float) -> list[Path]:
+    DATA.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for number in range(count):
+        scenario = SCENARIOS[number % len(SCENARIOS)]
+        path = DATA / f"{scenario}-{number:03d}-{seconds:g}s.mcap"
+        if not path.exists():
+            simulate(path, SimConfig(scenario=scenario, seed=7000 + number, seconds=seconds))
+        paths.append(path)
+    return paths
+
+
+def timed_run(logs: list[Path], out: Path, executor: object = None) -> tuple[float, list]:
+    shutil.rmtree(out, ignore_errors=True)
+    started = time.perf_counter()
+    results = analyze_logs(
+        logs, out, CFAM, SFAM, echo=lambda line: None, live=False, executor=executor
+    )
+    return time.perf_counter() - started, [r.as_record() for r in results]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--drives", type=int, default=32)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    logs = fleet(args.drives, args.seconds)
+    frames = sum(1 for _ in logs) * args.seconds * 20
+    out = DATA / "reports"
+    sequential, local = timed_run(logs, out / "sequential")
+    executor = ray_executor(RayOptions(local_cpus=args.cpus))
+    on_ray, remote = timed_run(logs, out / "ray", executor)
+    same = local == remote
+    fleet_json = json.loads((out / "ray" / "fleet.json").read_text())
+    print(f"{len(logs)} drives of {args.seconds:g} s ({frames:.0f} frames), {args.cpus} CPUs")
+    print(f"sequential (one process): {sequential:.1f} s ({frames / sequential:.0f} frames/s)")
+    print(f"local Ray, 1 CPU a task:  {on_ray:.1f} s ({frames / on_ray:.0f} frames/s)")
+    print(f"speed-up: {sequential / on_ray:.2f}x (cores: {args.cpus})")
+    print(f"summaries identical: {same}; fleet verdicts: {fleet_json['verdicts']}")
+    if not same:
+        raise SystemExit("the Ray run's summaries differ from the sequential run's")
+
+
+if __name__ == "__main__":
+    main()
