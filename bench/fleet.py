@@ -1,6 +1,6 @@
 """A fleet of drives analysed one after the other and on a local Ray, in the same run.
 
-    python bench/fleet.py [--drives 32] [--seconds 10] [--cpus N]
+    python bench/fleet.py [--drives 32] [--seconds 20] [--cpus N]
 
 Simulates (once, into ``bench/_data/fleet/``) ``--drives`` nominal and faulty drives of
 ``--seconds`` each, analyses them with the shipped CFAM and SFAM with ``analyze``'s default
@@ -54,7 +54,7 @@ def timed_run(logs: list[Path], out: Path, executor: object = None) -> tuple[flo
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drives", type=int, default=32)
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     logs = fleet(args.drives, args.seconds)
