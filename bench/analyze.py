@@ -6,6 +6,12 @@ Prints the wall time, frames per second and how the time splits between decoding
 and the report; and, measured in the same run on the same drive, each stage alone (a
 decode-only pass; CFAM and SFAM scoring of 1,024 frames already in memory). From those it
 prints the rate the stages allow together, 1 / sum(1 / rate), and the end-to-end share of it.
+
+Against the machine's limit: each network's floating-point operations per frame are counted
+by ``torch.utils.flop_counter`` on one batch of its scoring, and this machine's peak is
+measured in the same run by a matmul and a convolution microbenchmark (float32, every core
+torch uses). Printed per network: GFLOP/s reached, the share of the convolution peak, and the
+time a frame would take at that peak (the FLOP floor) against the time it takes.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.analysis import AnalyzeOptions
@@ -30,6 +38,37 @@ from anomon_forensics.shipped import CFAM, SFAM
 from anomon_forensics.simulate import SimConfig, simulate
 
 DATA = Path(__file__).parent / "_data"
+
+
+def _best_seconds(run: object, repeats: int = 5) -> float:
+    """The fastest of ``repeats`` timed calls (after one warm-up): the machine's best."""
+    assert callable(run)
+    run()
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def peak_gflops() -> dict[str, float]:
+    """This machine's float32 GFLOP/s on a 1024x1024 matmul and on a 3x3 convolution of
+    the size the monitors' towers run (64 images, 32 to 32 channels, 64x64)."""
+    a, b = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    matmul = 2 * 1024**3 / _best_seconds(lambda: torch.mm(a, b)) / 1e9
+    x, w = torch.randn(64, 32, 64, 64), torch.randn(32, 32, 3, 3)
+    flops = 2 * 64 * 32 * 64 * 64 * 32 * 9
+    conv = flops / _best_seconds(lambda: torch.nn.functional.conv2d(x, w, padding=1)) / 1e9
+    return {"matmul": matmul, "conv": conv}
+
+
+def counted_flops(run: object) -> int:
+    """Floating-point operations of one call of ``run`` (counted, not timed)."""
+    assert callable(run)
+    with FlopCounterMode(display=False) as counter:
+        run()
+    return int(counter.get_total_flops())
 
 
 def main() -> None:
@@ -97,6 +136,34 @@ def main() -> None:
             small[chunk[:, :4]], steering[chunk[:, :4]], small[chunk[:, 4]], steering[chunk[:, 4]]
         )
     sfam_rate = ends.size / (time.perf_counter() - start)
+    chunk = ends[:64, None] + offsets[None, :]
+    per_frame = {
+        "CFAM": counted_flops(lambda: cfam.score(images[:64], steering[:64])) / 64,
+        "SFAM": counted_flops(
+            lambda: sfam.score(
+                small[chunk[:, :4]],
+                steering[chunk[:, :4]],
+                small[chunk[:, 4]],
+                steering[chunk[:, 4]],
+            )
+        )
+        / 64,
+    }
+    peak = peak_gflops()
+    print(
+        f"peak here: matmul {peak['matmul']:.1f} GFLOP/s, convolution {peak['conv']:.1f} GFLOP/s "
+        f"({torch.get_num_threads()} threads)"
+    )
+    for name, rate in (("CFAM", cfam_rate), ("SFAM", sfam_rate)):
+        flops = per_frame[name]
+        reached = flops * rate / 1e9
+        floor_s = flops / (peak["conv"] * 1e9)
+        print(
+            f"{name}: {flops / 1e6:.1f} MFLOP a frame, {reached:.1f} GFLOP/s = "
+            f"{reached / peak['conv']:.0%} of the convolution peak; a frame takes "
+            f"{1e3 / rate:.2f} ms against a FLOP floor of {floor_s * 1e3:.2f} ms "
+            f"({1 / rate / floor_s:.1f}x)"
+        )
     allowed = 1 / (1 / decode_rate + 1 / cfam_rate + 1 / sfam_rate)
     print(
         f"stages alone: decode {decode_rate:.1f}, CFAM {cfam_rate:.1f}, SFAM {sfam_rate:.1f} "
