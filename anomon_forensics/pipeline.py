@@ -269,9 +269,7 @@ def analyze_logs(
         if log not in unreadable
     ]
     outcomes: Iterable[JobOutcome] = (
-        _run_here(jobs, cfam, sfam, live, echo, warn, keep_going)
-        if executor is None
-        else executor(jobs)
+        _run_here(jobs, cfam, sfam, live, echo, warn) if executor is None else executor(jobs)
     )
     for log in unreadable:
         warn(f"error: {unreadable[log]} (skipped; --keep-going)")
@@ -359,14 +357,11 @@ def _run_here(
     live: bool,
     echo: Callable[[str], None],
     warn: Callable[[str], None],
-    keep_going: bool,
 ) -> Iterator[JobOutcome]:
-    """The jobs one after the other in this process, printing as they go."""
+    """The jobs one after the other in this process, printing as they go (the caller stops
+    asking for more at an error it does not keep going past)."""
     for job in jobs:
-        result = run_job(job, cfam, sfam, echo, warn, live)
-        yield job, result, []
-        if result.error is not None and not keep_going:
-            return
+        yield job, run_job(job, cfam, sfam, echo, warn, live), []
 
 
 def _analyze_one(

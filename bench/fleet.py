@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     logs = fleet(args.drives, args.seconds)
-    frames = sum(1 for _ in logs) * args.seconds * 20
+    frames = len(logs) * args.seconds * 20  # the default vehicle's 20 Hz camera
     out = DATA / "reports"
     sequential, local = timed_run(logs, out / "sequential")
     executor = ray_executor(RayOptions(local_cpus=args.cpus))

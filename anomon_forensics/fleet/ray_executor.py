@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from anomon_forensics.ci_outputs import DriveResult
-from anomon_forensics.errors import UsageError
+from anomon_forensics.errors import ForensicsError, UsageError
 from anomon_forensics.monitors import load_monitor
 from anomon_forensics.pipeline import Executor, JobOutcome, LogJob, run_job
 
@@ -64,7 +64,7 @@ def analyze_task(job: LogJob) -> tuple[DriveResult, list[tuple[str, str]]]:
     lines: list[tuple[str, str]] = []
     try:
         cfam, sfam = loaded_monitors(job)
-    except Exception as err:  # a model file this worker cannot read: the log's error
+    except ForensicsError as err:  # a model file this worker cannot read: the log's error
         return DriveResult(job.log, None, error=f"{job.log}: {err}"), lines
     result = run_job(
         job,
