@@ -334,6 +334,13 @@ FalseAlarmsPerHour = Annotated[
         "(each monitor takes half).",
     ),
 ]
+Patience = Annotated[
+    int,
+    typer.Option(
+        "--patience",
+        help="Stop after this many epochs without a better held-back score (0: never).",
+    ),
+]
 WindowSize = Annotated[
     int,
     typer.Option(
@@ -370,6 +377,7 @@ def train_cfam_command(
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
+    patience: Patience = 2,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -390,6 +398,7 @@ def train_cfam_command(
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
+            patience=patience,
             grid_size=grid_size,
         )
         try:
@@ -466,6 +475,7 @@ def train_sfam_command(
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
+    patience: Patience = 2,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -493,6 +503,7 @@ def train_sfam_command(
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
+            patience=patience,
             grid_size=grid_size,
         )
         try:
@@ -536,6 +547,7 @@ def train_regressor_command(
     seed: Annotated[int, typer.Option("--seed")] = 0,
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
+    patience: Patience = 2,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -546,7 +558,11 @@ def train_regressor_command(
 
     with _user_errors():
         options = RegressorOptions(
-            epochs=epochs, seed=seed, false_alarms_per_hour=false_alarms_per_hour, window=window
+            epochs=epochs,
+            seed=seed,
+            false_alarms_per_hour=false_alarms_per_hour,
+            window=window,
+            patience=patience,
         )
         payload = train_regressor(
             logs,

@@ -200,3 +200,18 @@ def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(
     }
     trainer.use_best()
     assert all(float(v.abs().sum()) == 0.0 for v in trainer.model.state_dict().values())
+
+
+def test_a_stalled_stage_one_moves_on_to_the_adversarial_stage(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    options = SfamTrainOptions(preset="small", epochs=6, adversarial_epochs=2, quiet=True)
+    trainer = SfamTrainer(frames, options)
+    trainer.epoch = 3
+    assert trainer.stage_start() == 0
+    assert trainer.next_stage()
+    assert (trainer.epoch, trainer.stage_start()) == (6, 6)  # stage 2's patience starts anew
+    assert not trainer.next_stage()  # stage 2 is the last
+    without_stage_two = SfamTrainer(frames, SfamTrainOptions(preset="small", adversarial_epochs=0))
+    without_stage_two.epoch = 3
+    assert not without_stage_two.next_stage()
+    assert without_stage_two.epoch == 3

@@ -25,7 +25,7 @@ from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.train.cfam import augment
 from anomon_forensics.train.common import common_fields, keep_if_best, restore_best
 from anomon_forensics.train.data import FrameSet, load_frames
-from anomon_forensics.train.loop import TrainOptions, finish, run_epochs
+from anomon_forensics.train.loop import SingleStage, TrainOptions, finish, run_epochs
 from anomon_forensics.train.progress import TrainingProgress
 
 SIZE = 128
@@ -64,7 +64,7 @@ def _predict(model: SteeringRegressor, images: npt.NDArray[np.uint8]) -> npt.NDA
     return np.concatenate(out) if out else np.zeros(0)
 
 
-class RegressorTrainer:
+class RegressorTrainer(SingleStage):
     """Least squares on the training frames; the held-back frames pick the best epoch."""
 
     def __init__(self, frames: FrameSet, options: RegressorOptions) -> None:

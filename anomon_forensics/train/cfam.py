@@ -29,7 +29,7 @@ from .common import (
 )
 from .data import FrameSet, load_frames
 from .distributed import join_process_group
-from .loop import TrainOptions, finish, run_epochs
+from .loop import SingleStage, TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
 
 
@@ -53,7 +53,7 @@ def augment(images: Tensor, generator: torch.Generator) -> Tensor:
     return ((images - mean) * contrast + mean + brightness).clamp_(0.0, 1.0)
 
 
-class CfamTrainer:
+class CfamTrainer(SingleStage):
     """Holds the networks, optimisers and data of one training run."""
 
     def __init__(self, frames: FrameSet, options: CfamTrainOptions) -> None:

@@ -10,6 +10,7 @@ from typing import Any, Protocol
 
 import torch
 
+from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import save_model
 
 from .common import fingerprint, load_resume, resume_path
@@ -32,6 +33,9 @@ class TrainOptions:
     false_alarms_per_hour: float = 1.0
     #: ``n`` of the k-of-n rule calibrated beside CUSUM.
     window: int = 10
+    #: Stop once this many epochs in a row bring no better held-back median deviation
+    #: (0: run every epoch).
+    patience: int = 2
     quiet: bool = False
 
 
@@ -39,6 +43,8 @@ class EpochTrainer(Protocol):
     """One training run's networks, optimisers and data."""
 
     epoch: int
+    #: The best epoch so far: ``{"score", "epoch", "weights"}`` (None before any).
+    best: dict[str, Any] | None
 
     def batches_per_epoch(self) -> int: ...
 
@@ -55,6 +61,30 @@ class EpochTrainer(Protocol):
         """Load the weights of the best epoch."""
         ...
 
+    def stage_start(self) -> int:
+        """How many epochs came before the current training stage."""
+        ...
+
+    def next_stage(self) -> bool:
+        """Skip the rest of the current stage; False when it is the last one."""
+        ...
+
+
+class SingleStage:
+    """For trainers of one stage: early stopping ends the run."""
+
+    def stage_start(self) -> int:
+        return 0
+
+    def next_stage(self) -> bool:
+        return False
+
+
+def epochs_without_gain(trainer: EpochTrainer) -> int:
+    """Epochs of the current stage since the held-back score last improved."""
+    best = trainer.best["epoch"] if trainer.best is not None else 0
+    return trainer.epoch - max(best, trainer.stage_start())
+
 
 def run_epochs(
     trainer: EpochTrainer,
@@ -67,7 +97,11 @@ def run_epochs(
 ) -> None:
     """Train ``trainer`` up to ``epochs``, resuming from ``OUT.resume.pt`` when it belongs
     to the same logs and options, saving it after every epoch; then keep the best epoch.
+    A stage ends early after ``options.patience`` epochs without a better held-back score
+    (checked before each epoch, so a resumed run stops where an uninterrupted one would).
     Of several ranks, only the first prints and saves."""
+    if options.patience < 0:
+        raise UsageError("--patience must be 0 (never stop early) or more")
     ranks = ranks or Ranks()
     device = torch.device(ranks.device(options.device))
     resume, expected = resume_path(out), fingerprint(frames, options)
@@ -77,6 +111,11 @@ def run_epochs(
     quiet = options.quiet or not ranks.main
     with TrainingProgress(name, epochs, trainer.batches_per_epoch(), quiet) as bar:
         while trainer.epoch < epochs:
+            if 0 < options.patience <= epochs_without_gain(trainer):
+                bar.stopped(trainer.epoch, options.patience)
+                if not trainer.next_stage():
+                    break
+                continue
             summary = trainer.run_epoch(bar)
             bar.epoch(trainer.epoch, summary)
             if ranks.main:

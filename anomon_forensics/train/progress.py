@@ -58,6 +58,19 @@ class TrainingProgress:
         text = ", ".join(f"{k} {v:.4f}" for k, v in summary.items())
         print(f"train {self.name}: epoch {epoch}/{self.epochs}: {text}", file=sys.stderr)
 
+    def stopped(self, epoch: int, patience: int) -> None:
+        """Say that a stage ends early after ``epoch`` finished epochs."""
+        if self.quiet:
+            return
+        text = (
+            f"train {self.name}: no better held-back score in {patience} epochs; "
+            f"the stage ends early after epoch {epoch}"
+        )
+        if self._progress is not None:
+            self._progress.console.print(text, markup=False, highlight=False)
+        else:
+            print(text, file=sys.stderr)
+
     def __exit__(
         self,
         exc_type: type[BaseException] | None,

@@ -236,6 +236,16 @@ class SfamTrainer:
         """Keep the predictor of the epoch with the lowest held-back median deviation."""
         restore_best(self.best, self.model)
 
+    def stage_start(self) -> int:
+        return self.options.epochs if self.epoch >= self.options.epochs else 0
+
+    def next_stage(self) -> bool:
+        """From a stalled stage 1 on to the adversarial stage, when there is one."""
+        if self.epoch >= self.options.epochs or self.options.adversarial_epochs == 0:
+            return False
+        self.epoch = self.options.epochs
+        return True
+
     def batches_per_epoch(self) -> int:
         count = self.train_ends.size
         if self.options.sequences_per_epoch:
