@@ -159,7 +159,12 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         ]
     return {
         "vehicle": vehicle,
+        "commit": commit(),
         "train_seconds": seconds,
+        "epochs_run": {
+            kind: len(torch.load(models / f"{kind}.pt", weights_only=True)["provenance"]["history"])
+            for kind in ("cfam", "sfam")
+        },
         "unseen_nominal_hours": hours,
         "false_alarms": alarms,
         "false_alarms_per_hour": alarms / hours if hours else None,
@@ -169,6 +174,14 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         },
         "classes": classes,
     }
+
+
+def commit() -> str:
+    """The code a variant's figures were measured with (figures merge across runs)."""
+    result = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    )
+    return result.stdout.strip() or "unknown"
 
 
 def _n(value: Any, digits: int = 2) -> str:
@@ -183,15 +196,16 @@ def markdown(figures: list[dict[str, Any]], command: str) -> str:
         "command line at its defaults, on drives of that variant only; the unseen drives are "
         "never used for tuning.",
         "",
-        "| vehicle | train CFAM + SFAM (min) | unseen nominal (h) | false alarms (all channels) "
-        "| per hour | predicted per hour |",
-        "|---|---|---|---|---|---|",
+        "| vehicle | code | train CFAM + SFAM (min) | unseen nominal (h) "
+        "| false alarms (all channels) | per hour | predicted per hour |",
+        "|---|---|---|---|---|---|---|",
     ]
     for f in figures:
         train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
         per_channel = ", ".join(f"{k} {v}" for k, v in f["per_channel_false_alarms"].items())
         lines.append(
-            f"| {f['vehicle']} | {train:.1f} | {f['unseen_nominal_hours']:.2f} "
+            f"| {f['vehicle']} | {f.get('commit', 'before 67f8997')} | {train:.1f} "
+            f"| {f['unseen_nominal_hours']:.2f} "
             f"| {f['false_alarms']} ({per_channel}) | {_n(f['false_alarms_per_hour'], 1)} "
             f"| {_n(f['predicted_per_hour'], 1)} |"
         )
