@@ -515,6 +515,8 @@ def train_sfam_command(
             )
         except ValueError as err:
             raise UsageError(str(err)) from None
+    if not _first_rank():  # under torchrun the first process reports for all
+        return
     quality = payload["quality"]
     _echo(
         f"wrote {out}: SFAM trained on {payload['provenance']['training_sequences']} sequences, "

@@ -132,8 +132,11 @@ class CfamTrainer(SingleStage):
             batches += 1
             progress.step(losses)
         self.epoch += 1
-        summary = self.ranks.mean({k: v / max(batches, 1) for k, v in totals.items()})
+        summary = {k: v / max(batches, 1) for k, v in totals.items()}
         summary.update(self.validate())
+        # Ranks keep batch-norm statistics of their own shards, so their held-back scores
+        # differ a little: averaged, every rank keeps the same best epoch and stops together.
+        summary = self.ranks.mean(summary)
         self.history.append(summary)
         self.best = keep_if_best(
             self.best, summary["val_median_deviation"], self.epoch, self.discriminator

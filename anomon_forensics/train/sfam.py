@@ -31,13 +31,13 @@ from torch import Tensor
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
 from anomon_forensics.models.checkpoint import check_model_output
-from anomon_forensics.models.sfam import PredNet, SfamConfig, mean_error
+from anomon_forensics.models.sfam import PredNet, SfamConfig
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.dssim import DssimScorer
 from anomon_forensics.scoring.energy import score_curves
 from anomon_forensics.scoring.images import image_detail, images_to_tensor
-from anomon_forensics.scoring.ssim import dssim, ssim
+from anomon_forensics.scoring.ssim import dssim
 
 from .common import (
     held_back_detection,
@@ -49,6 +49,7 @@ from .data import FrameSet, load_frames
 from .distributed import join_process_group
 from .loop import TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
+from .sfam_loss import PredictionLoss
 
 #: The time one SFAM step spans when the stride is left to the trainer (``stride=0``): the
 #: shipped 20 Hz recipe's 4 frames.
@@ -94,10 +95,19 @@ class SfamTrainer:
         self.frames = frames
         self.options = options
         self.config = SfamConfig.preset(options.preset)
-        self.device = torch.device(options.device)
+        self.ranks = join_process_group(options.device)
+        self.device = torch.device(self.ranks.device(options.device))
         torch.manual_seed(options.seed)
-        self.rng = torch.Generator().manual_seed(options.seed)
+        # Each rank draws its own noise (rank 0: a one-process run's).
+        self.rng = torch.Generator().manual_seed(options.seed + self.ranks.rank)
         self.model = PredNet(self.config).to(self.device)
+        # What stage-1 steps run through: the loss around the predictor, its gradients
+        # averaged over the ranks when distributed (``distributed.py``).
+        self.loss_step = self.ranks.wrap(
+            PredictionLoss(
+                self.model, options.copy_penalty, options.ranking, options.ranking_margin
+            )
+        )
         self.critic = FrameCritic(classes=options.grid_size).to(self.device)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=options.lr)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=2e-4, betas=(0.5, 0.999))
@@ -149,20 +159,9 @@ class SfamTrainer:
     ) -> tuple[Tensor, Tensor, dict[str, float]]:
         """The stage-1 loss (and the ranking hinge), the prediction ``(B, 3, H, W)``, parts."""
         actions = self.noisy_history(actions)
-        state, errors = self.model.observe(frames, actions[:, : self.config.history])
-        r, _ = self.model.top_down(state, actions[:, self.config.history])
-        prediction = self.model.predict_frame(r[0])
-        match = ssim(prediction, target)
-        loss = 0.1 * mean_error(errors) - match + self.options.copy_penalty * ssim(prediction, last)
-        parts = {}
-        if self.options.ranking > 0:
-            wrong = self.uniform(actions.shape[0])
-            r_wrong, _ = self.model.top_down(state, wrong)
-            wrong_match = ssim(self.model.predict_frame(r_wrong[0]), target)
-            margin = self.options.ranking_margin * (wrong - actions[:, self.config.history]).abs()
-            hinge = torch.relu(margin - (match - wrong_match))
-            loss = loss + self.options.ranking * hinge
-            parts["rank"] = float(hinge.detach().mean())
+        wrong = self.uniform(actions.shape[0])
+        loss, prediction, hinge = self.loss_step(frames, actions, target, last, wrong)
+        parts = {"rank": float(hinge.detach().mean())} if self.options.ranking > 0 else {}
         return loss.mean(), prediction, parts
 
     def stage1_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
@@ -218,8 +217,11 @@ class SfamTrainer:
         totals: dict[str, float] = {}
         steps = 0
         for start in range(0, order.size, size):
+            batch = order[start : start + size]
+            if batch.size < self.ranks.world:  # every rank needs a sequence of its own
+                continue
             step = self.stage2_step if adversarial else self.stage1_step
-            losses = step(order[start : start + size])
+            losses = step(self.ranks.shard(batch))
             for key, value in losses.items():
                 totals[key] = totals.get(key, 0.0) + value
             steps += 1
@@ -227,6 +229,8 @@ class SfamTrainer:
         self.epoch += 1
         summary = {k: v / max(steps, 1) for k, v in totals.items()}
         summary.update(self.validate())
+        # Every rank keeps the same best epoch and stops early at the same one.
+        summary = self.ranks.mean(summary)
         summary["stage"] = 2.0 if adversarial else 1.0
         self.history.append(summary)
         self.best = keep_if_best(self.best, summary["val_median_deviation"], self.epoch, self.model)
@@ -328,10 +332,10 @@ def train_sfam(
         raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
     if options.stride < 0:
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
-    if join_process_group(options.device).distributed:
+    if join_process_group(options.device).distributed and options.adversarial_epochs:
         raise UsageError(
-            "train sfam runs in one process; start it without torchrun (train cfam runs "
-            "distributed)"
+            "the adversarial stage runs in one process: start train sfam without torchrun, "
+            "or with --adversarial-epochs 0"
         )
     config = SfamConfig.preset(options.preset)
     check_model_output(out)
@@ -340,7 +344,7 @@ def train_sfam(
         options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
     trainer = SfamTrainer(frames, options)
     total = options.epochs + options.adversarial_epochs
-    run_epochs(trainer, "sfam", total, out, frames, options)
+    run_epochs(trainer, "sfam", total, out, frames, options, trainer.ranks)
     held = trainer.held_back_curves()
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     step = float(held["grid"][1] - held["grid"][0])  # a curve's resolution: no threshold under it
@@ -384,5 +388,5 @@ def train_sfam(
             ),
         },
     )
-    finish(out, "sfam", payload)
+    finish(out, "sfam", payload, trainer.ranks)
     return payload
