@@ -159,7 +159,9 @@ class SfamTrainer:
     ) -> tuple[Tensor, Tensor, dict[str, float]]:
         """The stage-1 loss (and the ranking hinge), the prediction ``(B, 3, H, W)``, parts."""
         actions = self.noisy_history(actions)
-        wrong = self.uniform(actions.shape[0])
+        batch = actions.shape[0]
+        # The hinge's rival commands, drawn only when it is on (the stream stays a plain run's).
+        wrong = self.uniform(batch) if self.options.ranking > 0 else actions.new_zeros(batch)
         loss, prediction, hinge = self.loss_step(frames, actions, target, last, wrong)
         parts = {"rank": float(hinge.detach().mean())} if self.options.ranking > 0 else {}
         return loss.mean(), prediction, parts
