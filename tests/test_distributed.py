@@ -10,16 +10,21 @@ from pathlib import Path
 import pytest
 import torch
 
+from anomon_forensics.errors import UsageError
 from anomon_forensics.monitors import load_monitor
-from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
-from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
+from anomon_forensics.train import sfam
+from anomon_forensics.train.distributed import Ranks
+from anomon_forensics.train.sfam import SfamTrainOptions
 
 #: How far the two-process run's first-epoch losses may lie from the one-process run's:
 #: the ranks take batch-norm statistics over their half of each batch and draw their own
 #: noise, so the two runs are the same training only up to those draws.
 LOSS_TOLERANCE = 0.25
-OPTIONS = ("--preset", "small", "--epochs", "1", "--batch-size", "32", "--seed", "0")
-SFAM_OPTIONS = ("--preset", "small", "--epochs", "1", "--batch-size", "8", "--stride", "2")
+#: The options of the session's tiny monitors (``conftest.tiny_monitors``), the one-process runs.
+CFAM_OPTIONS = ("--preset", "small", "--epochs", "1", "--batch-size", "32", "--seed", "0")
+SFAM_OPTIONS = ("--preset", "small", "--epochs", "1", "--adversarial-epochs", "0")
+SFAM_OPTIONS += ("--batch-size", "16", "--stride", "1", "--copy-penalty", "0.5")
+SFAM_OPTIONS += ("--sequences-per-epoch", "0")
 
 
 def torchrun(*args: str) -> subprocess.CompletedProcess[str]:
@@ -34,60 +39,31 @@ def first_epoch(path: Path) -> dict[str, float]:
     return history[0]
 
 
+@pytest.mark.parametrize("kind", ["cfam", "sfam"])
 def test_two_gloo_processes_train_a_model_like_one_process(
-    tiny_monitors: dict[str, Path], tmp_path: Path
+    kind: str, tiny_monitors: dict[str, Path], tmp_path: Path
 ) -> None:
-    log = tiny_monitors["nominal"]
-    single = tmp_path / "one.pt"
-    train_cfam([log], single, CfamTrainOptions(preset="small", epochs=1, batch_size=32, quiet=True))
+    single = tiny_monitors[kind]
     double = tmp_path / "two.pt"
-    done = torchrun("train", "cfam", str(log), "--out", str(double), *OPTIONS)
+    options = CFAM_OPTIONS if kind == "cfam" else SFAM_OPTIONS
+    done = torchrun("train", kind, str(tiny_monitors["nominal"]), "--out", str(double), *options)
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count(f"wrote {double}") == 1  # rank 0 alone reports and writes
     assert not list(tmp_path.glob("*.resume.pt"))
-    monitor = load_monitor(double, "cfam")
-    assert monitor.record["kind"] == "cfam"
-    first = {p: first_epoch(p) for p in (single, double)}
-    for loss in ("loss_d", "loss_g"):
-        assert first[double][loss] == pytest.approx(first[single][loss], rel=LOSS_TOLERANCE)
-
-
-def test_two_gloo_processes_train_sfam_like_one_process(
-    tiny_monitors: dict[str, Path], tmp_path: Path
-) -> None:
-    log = tiny_monitors["nominal"]
-    single = tmp_path / "one.pt"
-    options = SfamTrainOptions(
-        preset="small",
-        epochs=1,
-        adversarial_epochs=0,
-        batch_size=8,
-        stride=2,
-        copy_penalty=0.1,  # the command line's defaults
-        sequences_per_epoch=3000,
-        quiet=True,
-    )
-    train_sfam([log], single, options)
-    double = tmp_path / "two.pt"
-    done = torchrun("train", "sfam", str(log), "--out", str(double), *SFAM_OPTIONS)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.count(f"wrote {double}") == 1
-    assert not list(tmp_path.glob("*.resume.pt"))
-    assert load_monitor(double, "sfam").record["kind"] == "sfam"
-    first = {p: first_epoch(p) for p in (single, double)}
-    assert first[double]["loss"] == pytest.approx(first[single]["loss"], rel=LOSS_TOLERANCE)
-    # Both processes saw the same held-back frames through the same averaged weights.
-    assert first[double]["val_copy_last_dssim"] == pytest.approx(
-        first[single]["val_copy_last_dssim"], rel=1e-6
-    )
+    assert load_monitor(double, kind).record["kind"] == kind
+    one, two = first_epoch(single), first_epoch(double)
+    for loss in ("loss_d", "loss_g") if kind == "cfam" else ("loss",):
+        assert two[loss] == pytest.approx(one[loss], rel=LOSS_TOLERANCE)
+    if kind == "sfam":  # both ranks scored the same held-back sequences
+        assert two["val_copy_last_dssim"] == pytest.approx(one["val_copy_last_dssim"], rel=1e-6)
 
 
 def test_the_adversarial_stage_is_refused_under_torchrun(
-    tiny_monitors: dict[str, Path], tmp_path: Path
+    tiny_monitors: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    monkeypatch.setattr(sfam, "join_process_group", lambda device: Ranks(rank=0, world=2))
     out = tmp_path / "two.pt"
-    args = ("train", "sfam", str(tiny_monitors["nominal"]), "--out", str(out), *SFAM_OPTIONS)
-    done = torchrun(*args, "--adversarial-epochs", "1")
-    assert done.returncode != 0
-    assert "the adversarial stage runs in one process" in done.stderr
+    options = SfamTrainOptions(preset="small", epochs=1, adversarial_epochs=1, quiet=True)
+    with pytest.raises(UsageError, match="the adversarial stage runs in one process"):
+        sfam.train_sfam([tiny_monitors["nominal"]], out, options)
     assert not out.exists()
