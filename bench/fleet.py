@@ -1,6 +1,6 @@
 """A fleet of drives analysed one after the other and on a local Ray, in the same run.
 
-    python bench/fleet.py [--drives 32] [--seconds 20] [--cpus N]
+    python bench/fleet.py [--drives 32] [--seconds 20] [--cpus N] [--one-thread]
 
 Simulates (once, into ``bench/_data/fleet/``) ``--drives`` nominal and faulty drives of
 ``--seconds`` each, analyses them with the shipped CFAM and SFAM with ``analyze``'s default
@@ -8,7 +8,9 @@ executor (one log after the other in one process, torch using every core) and wi
 ``--executor ray`` (one task per log, one CPU each, a Ray of ``--cpus`` CPUs started for the
 run), checks that both runs wrote the same summaries, and prints both wall times and their
 ratio (the speed-up; the ideal is about the number of cores, less Ray's start-up and the
-parallelism torch already finds inside one process).
+parallelism torch already finds inside one process). ``--one-thread`` adds a third run, one
+after the other with torch on one thread, as each Ray task runs (Ray gives a task of one CPU
+one thread): its ratio to the Ray run is how the tasks themselves scale over the cores.
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import os
 import shutil
 import time
 from pathlib import Path
+from typing import Any
+
+import torch
 
 from anomon_forensics.fleet.ray_executor import RayOptions, ray_executor
-from anomon_forensics.pipeline import analyze_logs
+from anomon_forensics.pipeline import Executor, analyze_logs
 from anomon_forensics.shipped import CFAM, SFAM
 from anomon_forensics.simulate import SimConfig, simulate
 
@@ -42,7 +47,9 @@ def fleet(count: int, seconds: float) -> list[Path]:
     return paths
 
 
-def timed_run(logs: list[Path], out: Path, executor: object = None) -> tuple[float, list]:
+def timed_run(
+    logs: list[Path], out: Path, executor: Executor | None = None
+) -> tuple[float, list[dict[str, Any]]]:
     shutil.rmtree(out, ignore_errors=True)
     started = time.perf_counter()
     results = analyze_logs(
@@ -56,6 +63,7 @@ def main() -> None:
     parser.add_argument("--drives", type=int, default=32)
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--one-thread", action="store_true", help="add a one-thread run")
     args = parser.parse_args()
     logs = fleet(args.drives, args.seconds)
     frames = len(logs) * args.seconds * 20  # the default vehicle's 20 Hz camera
@@ -69,6 +77,14 @@ def main() -> None:
     print(f"sequential (one process): {sequential:.1f} s ({frames / sequential:.0f} frames/s)")
     print(f"local Ray, 1 CPU a task:  {on_ray:.1f} s ({frames / on_ray:.0f} frames/s)")
     print(f"speed-up: {sequential / on_ray:.2f}x (cores: {args.cpus})")
+    if args.one_thread:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        one_thread, single = timed_run(logs, out / "one-thread")
+        torch.set_num_threads(threads)
+        same = same and single == local
+        print(f"sequential, one thread:   {one_thread:.1f} s ({frames / one_thread:.0f} frames/s)")
+        print(f"Ray against one thread:   {one_thread / on_ray:.2f}x (cores: {args.cpus})")
     print(f"summaries identical: {same}; fleet verdicts: {fleet_json['verdicts']}")
     if not same:
         raise SystemExit("the Ray run's summaries differ from the sequential run's")
