@@ -1,11 +1,13 @@
-"""CFAM speed: energy-curve frames per second (fast vs naive) and training time per epoch.
+"""CFAM speed: energy curves and training steps, each fast path against its naive one.
 
-    python bench/cfam.py [--frames 256] [--train-frames 5000]
+    python bench/cfam.py [--frames 256] [--train-rounds 6] [--train-frames 5000]
 
 On the paper's network (3x128x128 input) with random weights: frames per second of energy
 curves at N = 15 and N = 101 by the exact fast path and by the naive per-candidate forward,
-in the same run, and the ratio. Then the wall time of one training epoch over
-``--train-frames`` frames (batch 64, D and G steps) on this machine.
+in the same run, and the ratio. Then training steps (batch 64, D and G, contrastive term on):
+the shared-tower step of ``CfamTrainer.train_step`` against ``naive_train_step`` (one
+discriminator pass per command), interleaved over ``--train-rounds`` rounds of 4 steps each,
+and the ratio; then the wall time of one epoch over ``--train-frames`` frames.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import torch
 
 from anomon_forensics.models.cfam import CfamConfig, Discriminator
 from anomon_forensics.scoring.energy import EnergyScorer, naive_energy_curves
-from anomon_forensics.train.cfam import CfamTrainer, CfamTrainOptions
+from anomon_forensics.train.cfam import CfamTrainer, CfamTrainOptions, naive_train_step
 from anomon_forensics.train.data import FrameSet
 from anomon_forensics.train.progress import TrainingProgress
 
@@ -51,6 +53,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=256)
     parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--train-rounds", type=int, default=6)
     parser.add_argument("--train-frames", type=int, default=5000)
     args = parser.parse_args()
     torch.manual_seed(0)
@@ -72,6 +75,24 @@ def main() -> None:
     frames = synthetic_frames(args.train_frames + 64)
     frames.held_back[-64:] = True
     trainer = CfamTrainer(frames, CfamTrainOptions(epochs=1, quiet=True))
+    steps = {
+        "shared tower": trainer.train_step,
+        "naive": lambda u, x: naive_train_step(trainer, u, x),
+    }
+    seconds_of = dict.fromkeys(steps, 0.0)
+    rng = np.random.default_rng(1)
+    for round_ in range(args.train_rounds + 1):  # the first round warms up
+        for name, step in steps.items():
+            batches = [trainer._batch(rng.choice(trainer.train_index, 64), True) for _ in range(4)]
+            start = time.perf_counter()
+            for u, x in batches:
+                step(u, x)
+            if round_:
+                seconds_of[name] += time.perf_counter() - start
+    count = 4 * args.train_rounds
+    for name, seconds in seconds_of.items():
+        print(f"training step, {name:>12}: {seconds / count * 1e3:7.1f} ms ({count} steps)")
+    print(f"shared tower / naive: {seconds_of['naive'] / seconds_of['shared tower']:.2f}x faster")
     start = time.perf_counter()
     with TrainingProgress("cfam", 1, trainer.batches_per_epoch(), quiet=True) as bar:
         trainer.run_epoch(bar)

@@ -17,7 +17,12 @@ from anomon_forensics.scoring.energy import (
     score_curves,
 )
 from anomon_forensics.simulate import SimConfig, simulate
-from anomon_forensics.train.cfam import CfamTrainer, CfamTrainOptions, train_cfam
+from anomon_forensics.train.cfam import (
+    CfamTrainer,
+    CfamTrainOptions,
+    naive_train_step,
+    train_cfam,
+)
 from anomon_forensics.train.data import load_frames
 
 
@@ -177,3 +182,30 @@ def test_model_files_of_another_kind_or_format_are_refused(tmp_path: Path) -> No
         load_model(tmp_path / "junk.pt", "cfam")
     with pytest.raises(TypeError, match="not a tensor or plain value"):
         save_model(path, "cfam", {"bad": object()})
+
+
+def test_the_shared_tower_step_equals_the_naive_step(nominal_drive: Path) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    options = CfamTrainOptions(preset="small", batch_size=16, quiet=True)
+    fast, naive = CfamTrainer(frames, options), CfamTrainer(frames, options)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        index = rng.choice(fast.train_index, 16)
+        u, x = fast._batch(index, train=False)
+        assert fast.train_step(u, x) == pytest.approx(naive_train_step(naive, u, x), rel=1e-5)
+    for model in ("discriminator", "generator"):
+        mine = getattr(fast, model).state_dict()
+        for name, expected in getattr(naive, model).state_dict().items():
+            assert torch.allclose(mine[name], expected, rtol=1e-4, atol=1e-6), f"{model} {name}"
+    assert all(p.requires_grad for p in fast.discriminator.parameters())
+
+
+def test_the_discriminator_scores_several_commands_per_image() -> None:
+    config = CfamConfig.small()
+    model = randomised(Discriminator(config), seed=5).eval()
+    x = torch.rand(3, 3, 32, 32)
+    commands = torch.linspace(-1, 1, 12).reshape(4, 3)
+    together = model(commands, x)
+    assert together.shape == (4, 3)
+    one_by_one = torch.stack([model(row, x) for row in commands])
+    assert torch.allclose(together, one_by_one, atol=1e-6)

@@ -104,8 +104,11 @@ class Discriminator(nn.Module):
         return self.head(features + self.command_branch(u))
 
     def forward(self, u: Tensor, x: Tensor) -> Tensor:
-        """Energy ``D(u, x) = (u - out(u, x))^2``, ``(B,)``."""
-        return (u - self.estimate(u, x)) ** 2
+        """Energy ``D(u, x) = (u - out(u, x))^2``: ``u: (B,)`` -> ``(B,)``, or for ``K``
+        commands per image ``u: (K, B)`` -> ``(K, B)``, the image tower run once for all."""
+        features = self.tower(x)  # (B, F)
+        branch = self.command_branch(u).reshape(*u.shape, -1)  # (..., B, F)
+        return (u - self.head(features + branch)) ** 2
 
 
 class Generator(nn.Module):

@@ -5,13 +5,15 @@ L_D = D(u, x) + [m - D(G(z, x), x)]^+ and L_G = D(G(z, x), x), per sample, with 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
@@ -53,6 +55,38 @@ def augment(images: Tensor, generator: torch.Generator) -> Tensor:
     return ((images - mean) * contrast + mean + brightness).clamp_(0.0, 1.0)
 
 
+@contextmanager
+def batch_norm_repeated(module: nn.Module, times: int) -> Iterator[None]:
+    """Inside, one training pass updates ``module``'s batch-norm running statistics as
+    ``times`` passes over the same batch would: momentum ``1 - (1 - m)^times``."""
+    layers = [m for m in module.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    kept = [layer.momentum for layer in layers]
+    for layer, momentum in zip(layers, kept, strict=True):
+        if momentum is not None:
+            layer.momentum = 1.0 - (1.0 - momentum) ** times
+    try:
+        yield
+    finally:
+        for layer, momentum in zip(layers, kept, strict=True):
+            layer.momentum = momentum
+            if module.training and layer.num_batches_tracked is not None:
+                layer.num_batches_tracked.add_(times - 1)
+
+
+@contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Inside, ``module``'s parameters take no gradient (gradients still flow through it to
+    its inputs)."""
+    wanted = [p.requires_grad for p in module.parameters()]
+    for parameter in module.parameters():
+        parameter.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for parameter, flag in zip(module.parameters(), wanted, strict=True):
+            parameter.requires_grad_(flag)
+
+
 class CfamTrainer(SingleStage):
     """Holds the networks, optimisers and data of one training run."""
 
@@ -89,27 +123,36 @@ class CfamTrainer(SingleStage):
         return u.to(self.device), x
 
     def train_step(self, u: Tensor, x: Tensor) -> dict[str, float]:
+        """One step of D then G on ``u (B,)``, ``x (B, 3, S, S)``.
+
+        D's image tower does not depend on the command, so its energies for the recorded,
+        generated and contrastive commands share one tower pass (with the batch-norm
+        statistics updated as by one pass per command), and G's step needs no gradient
+        through D's tower or weights: the same losses and updates as separate passes
+        (:func:`naive_train_step`), for less work (``bench/cfam_training.py``)."""
         margin = self.config.margin
         z = self.generator.sample_noise(x.shape[0], self.generator_rng)
-        fake = self.g_step(z, x).detach()
-        real_energy = self.d_step(u, x)
-        fake_energy = self.d_step(fake, x)
-        loss_d = (real_energy + torch.relu(margin - fake_energy)).mean()
+        with torch.no_grad():
+            fake = self.g_step(z, x)
+        commands = [u, fake]
         if self.options.contrastive > 0:
             # Commands drawn over the whole range, pushed up by a margin that grows with their
             # distance from the recorded one: the energy is shaped into a bowl around it,
             # including where the generator's samples never go.
             other = (torch.rand(u.shape, generator=self.generator_rng) * 2.4 - 1.2).to(u.device)
+            commands.append(other)
+        with batch_norm_repeated(self.discriminator, len(commands)):
+            energies = self.d_step(torch.stack(commands), x)  # (K, B)
+        loss_d = (energies[0] + torch.relu(margin - energies[1])).mean()
+        if self.options.contrastive > 0:
             wanted = margin * torch.clamp((other - u).abs() / 0.5, max=1.0)
-            loss_d = (
-                loss_d
-                + self.options.contrastive * torch.relu(wanted - self.d_step(other, x)).mean()
-            )
+            loss_d = loss_d + self.options.contrastive * torch.relu(wanted - energies[2]).mean()
         self.opt_d.zero_grad(set_to_none=True)
         loss_d.backward()
         self.opt_d.step()
         z = self.generator.sample_noise(x.shape[0], self.generator_rng)
-        loss_g = self.d_step(self.g_step(z, x), x).mean()
+        with frozen(self.discriminator):
+            loss_g = self.discriminator(self.g_step(z, x), x).mean()
         self.opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
         self.opt_g.step()
@@ -190,6 +233,30 @@ class CfamTrainer(SingleStage):
         self.history = list(state["history"])
         self.generator_rng.set_state(state["rng"])
         self.best = state.get("best")
+
+
+def naive_train_step(trainer: CfamTrainer, u: Tensor, x: Tensor) -> dict[str, float]:
+    """:meth:`CfamTrainer.train_step` as the losses are written: one discriminator pass per
+    command and G's loss through the whole discriminator (one process; the reference the
+    fast step is tested and timed against)."""
+    margin = trainer.config.margin
+    d, g, rng = trainer.discriminator, trainer.generator, trainer.generator_rng
+    z = g.sample_noise(x.shape[0], rng)
+    fake = g(z, x).detach()
+    loss_d = (d(u, x) + torch.relu(margin - d(fake, x))).mean()
+    if trainer.options.contrastive > 0:
+        other = (torch.rand(u.shape, generator=rng) * 2.4 - 1.2).to(u.device)
+        wanted = margin * torch.clamp((other - u).abs() / 0.5, max=1.0)
+        loss_d = loss_d + trainer.options.contrastive * torch.relu(wanted - d(other, x)).mean()
+    trainer.opt_d.zero_grad(set_to_none=True)
+    loss_d.backward()
+    trainer.opt_d.step()
+    z = g.sample_noise(x.shape[0], rng)
+    loss_g = d(g(z, x), x).mean()
+    trainer.opt_g.zero_grad(set_to_none=True)
+    loss_g.backward()
+    trainer.opt_g.step()
+    return {"loss_d": float(loss_d.detach()), "loss_g": float(loss_g.detach())}
 
 
 def train_cfam(
