@@ -341,6 +341,10 @@ Patience = Annotated[
         help="Stop after this many epochs without a better held-back score (0: never).",
     ),
 ]
+MinEpochs = Annotated[
+    int,
+    typer.Option("--min-epochs", help="Epochs a stage runs before it may stop early."),
+]
 WindowSize = Annotated[
     int,
     typer.Option(
@@ -378,6 +382,7 @@ def train_cfam_command(
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     patience: Patience = 2,
+    min_epochs: MinEpochs = 3,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -399,6 +404,7 @@ def train_cfam_command(
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             patience=patience,
+            min_epochs=min_epochs,
             grid_size=grid_size,
         )
         try:
@@ -476,6 +482,7 @@ def train_sfam_command(
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     patience: Patience = 2,
+    min_epochs: MinEpochs = 5,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -504,6 +511,7 @@ def train_sfam_command(
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             patience=patience,
+            min_epochs=min_epochs,
             grid_size=grid_size,
         )
         try:
@@ -550,6 +558,7 @@ def train_regressor_command(
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     patience: Patience = 2,
+    min_epochs: MinEpochs = 3,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -565,6 +574,7 @@ def train_regressor_command(
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             patience=patience,
+            min_epochs=min_epochs,
         )
         payload = train_regressor(
             logs,

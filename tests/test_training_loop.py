@@ -70,8 +70,10 @@ class TwoStageTrainer(ScriptedTrainer):
 FRAMES: Any = SimpleNamespace(logs=[{"sha256": "0" * 64}])
 
 
-def train(trainer: ScriptedTrainer, epochs: int, tmp_path: Path, patience: int) -> None:
-    options = TrainOptions(epochs=epochs, patience=patience, quiet=True)
+def train(
+    trainer: ScriptedTrainer, epochs: int, tmp_path: Path, patience: int, min_epochs: int = 3
+) -> None:
+    options = TrainOptions(epochs=epochs, patience=patience, min_epochs=min_epochs, quiet=True)
     run_epochs(trainer, "test", epochs, tmp_path / "m.pt", FRAMES, options)
 
 
@@ -81,6 +83,18 @@ def test_a_stage_stops_after_patience_epochs_without_gain(tmp_path: Path) -> Non
     assert trainer.ran == [0, 1, 2, 3]  # epochs 3 and 4 did not beat epoch 2
     assert trainer.used_best_epoch == 2
     assert epochs_without_gain(trainer) == 2
+
+
+def test_a_stage_runs_its_minimum_epochs_before_it_may_stop(tmp_path: Path) -> None:
+    # A predictor that learns only in its 5th epoch: its first scores are noise about chance.
+    scores = [0.50, 0.52, 0.51, 0.53, 0.07]
+    hasty = ScriptedTrainer(scores)
+    train(hasty, 5, tmp_path, patience=2, min_epochs=0)
+    assert hasty.ran == [0, 1, 2]
+    patient = ScriptedTrainer(scores)
+    train(patient, 5, tmp_path, patience=2, min_epochs=5)
+    assert patient.ran == [0, 1, 2, 3, 4]
+    assert patient.used_best_epoch == 5
 
 
 def test_patience_zero_runs_every_epoch(tmp_path: Path) -> None:
@@ -126,3 +140,5 @@ def test_the_early_stop_is_said_once(tmp_path: Path, capsys: pytest.CaptureFixtu
 def test_a_negative_patience_is_refused(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--patience"):
         train(ScriptedTrainer([1.0]), 1, tmp_path, patience=-1)
+    with pytest.raises(UsageError, match="--min-epochs"):
+        train(ScriptedTrainer([1.0]), 1, tmp_path, patience=2, min_epochs=-1)

@@ -34,8 +34,11 @@ class TrainOptions:
     #: ``n`` of the k-of-n rule calibrated beside CUSUM.
     window: int = 10
     #: Stop once this many epochs in a row bring no better held-back median deviation
-    #: (0: run every epoch).
+    #: (0: run every epoch) ...
     patience: int = 2
+    #: ... but never before this many epochs of a stage: a predictor's first epochs can
+    #: ignore the command, and their scores are then noise around chance.
+    min_epochs: int = 3
     quiet: bool = False
 
 
@@ -86,6 +89,13 @@ def epochs_without_gain(trainer: EpochTrainer) -> int:
     return trainer.epoch - max(best, trainer.stage_start())
 
 
+def stalled(trainer: EpochTrainer, options: TrainOptions) -> bool:
+    """Whether the current stage ends early (see ``TrainOptions.patience``)."""
+    if options.patience == 0 or trainer.epoch - trainer.stage_start() < options.min_epochs:
+        return False
+    return epochs_without_gain(trainer) >= options.patience
+
+
 def run_epochs(
     trainer: EpochTrainer,
     name: str,
@@ -97,11 +107,12 @@ def run_epochs(
 ) -> None:
     """Train ``trainer`` up to ``epochs``, resuming from ``OUT.resume.pt`` when it belongs
     to the same logs and options, saving it after every epoch; then keep the best epoch.
-    A stage ends early after ``options.patience`` epochs without a better held-back score
-    (checked before each epoch, so a resumed run stops where an uninterrupted one would).
+    A stage ends early after ``options.patience`` epochs without a better held-back score,
+    once it has run ``options.min_epochs`` (checked before each epoch, so a resumed run stops
+    where an uninterrupted one would).
     Of several ranks, only the first prints and saves."""
-    if options.patience < 0:
-        raise UsageError("--patience must be 0 (never stop early) or more")
+    if options.patience < 0 or options.min_epochs < 0:
+        raise UsageError("--patience and --min-epochs must be 0 or more")
     ranks = ranks or Ranks()
     device = torch.device(ranks.device(options.device))
     resume, expected = resume_path(out), fingerprint(frames, options)
@@ -111,7 +122,7 @@ def run_epochs(
     quiet = options.quiet or not ranks.main
     with TrainingProgress(name, epochs, trainer.batches_per_epoch(), quiet) as bar:
         while trainer.epoch < epochs:
-            if 0 < options.patience <= epochs_without_gain(trainer):
+            if stalled(trainer, options):
                 bar.stopped(trainer.epoch, options.patience)
                 if not trainer.next_stage():
                     break

@@ -60,6 +60,8 @@ STEP_S = 0.2
 class SfamTrainOptions(TrainOptions):
     preset: str = "fast"
     epochs: int = 6
+    #: The predictor learnt to follow the command only in its 4th epoch (sedan, compact).
+    min_epochs: int = 5
     adversarial_epochs: int = 1
     batch_size: int = 16
     grid_size: int = 15
