@@ -100,6 +100,7 @@ def predicted_per_hour(model: Path) -> float:
 
 def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
     folder = DATA / vehicle
+    measured_at = commit()  # a variant takes the better part of an hour: the code at its start
     sets = drives(folder, vehicle, args.nominal_minutes, args.fault_seeds)
     models = folder / "models"
     models.mkdir(exist_ok=True)
@@ -159,7 +160,7 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         ]
     return {
         "vehicle": vehicle,
-        "commit": commit(),
+        "commit": measured_at,
         "train_seconds": seconds,
         "epochs_run": {
             kind: len(torch.load(models / f"{kind}.pt", weights_only=True)["provenance"]["history"])
