@@ -145,16 +145,30 @@ def test_dash_h_is_help() -> None:
     assert "--keep-going" in result.stdout
 
 
+@pytest.fixture(scope="module")
+def whole_span(
+    tiny_monitors: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> tuple[int, int]:
+    """The first and last frame times of the whole nominal drive, as ``analyze`` reports them."""
+    out = tmp_path_factory.mktemp("whole") / "all"
+    code, stdout, stderr = analyze(tiny_monitors, [tiny_monitors["nominal"]], out, "--json")
+    assert code == 0, stderr
+    (whole,) = json.loads(stdout)
+    return whole["input"]["start_ns"], whole["input"]["end_ns"]
+
+
 @pytest.mark.parametrize(
     ("start", "end"),
     [("2", "6"), ("2", None), (None, "6"), ("UTC", "NS")],
 )
 def test_start_and_end_analyse_a_part_of_the_log(
-    tiny_monitors: dict[str, Path], tmp_path: Path, start: str | None, end: str | None
+    tiny_monitors: dict[str, Path],
+    whole_span: tuple[int, int],
+    tmp_path: Path,
+    start: str | None,
+    end: str | None,
 ) -> None:
-    code, stdout, _ = analyze(tiny_monitors, [tiny_monitors["nominal"]], tmp_path / "all", "--json")
-    (whole,) = json.loads(stdout)
-    first, last = whole["input"]["start_ns"], whole["input"]["end_ns"]
+    first, last = whole_span
     if start == "UTC":  # the same span, given absolutely
         start = utc_iso(first + 2 * 10**9)
         end = str(first + 6 * 10**9)
