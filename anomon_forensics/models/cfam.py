@@ -99,16 +99,15 @@ class Discriminator(nn.Module):
         return out.squeeze(-1)
 
     def estimate(self, u: Tensor, x: Tensor) -> Tensor:
-        """``u: (B,)``, ``x: (B, 3, S, S)`` -> ``out: (B,)``."""
-        features: Tensor = self.tower(x)
-        return self.head(features + self.command_branch(u))
+        """``u: (B,)`` or ``(K, B)``, ``x: (B, 3, S, S)`` -> ``out`` shaped as ``u``; the
+        image tower runs once for all ``K`` commands of an image."""
+        features: Tensor = self.tower(x)  # (B, F)
+        return self.head(features + self.command_branch(u).reshape(*u.shape, -1))
 
     def forward(self, u: Tensor, x: Tensor) -> Tensor:
         """Energy ``D(u, x) = (u - out(u, x))^2``: ``u: (B,)`` -> ``(B,)``, or for ``K``
-        commands per image ``u: (K, B)`` -> ``(K, B)``, the image tower run once for all."""
-        features = self.tower(x)  # (B, F)
-        branch = self.command_branch(u).reshape(*u.shape, -1)  # (..., B, F)
-        return (u - self.head(features + branch)) ** 2
+        commands per image ``u: (K, B)`` -> ``(K, B)``."""
+        return (u - self.estimate(u, x)) ** 2
 
 
 class Generator(nn.Module):

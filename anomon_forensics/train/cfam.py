@@ -129,7 +129,7 @@ class CfamTrainer(SingleStage):
         generated and contrastive commands share one tower pass (with the batch-norm
         statistics updated as by one pass per command), and G's step needs no gradient
         through D's tower or weights: the same losses and updates as separate passes
-        (:func:`naive_train_step`), for less work (``bench/cfam_training.py``)."""
+        (:func:`naive_train_step`), for less work (``bench/cfam.py``)."""
         margin = self.config.margin
         z = self.generator.sample_noise(x.shape[0], self.generator_rng)
         with torch.no_grad():
