@@ -18,11 +18,14 @@ from .evidence import IncidentEvidence
 
 @dataclass(frozen=True)
 class AnalyzeOptions:
-    """How ``analyze`` reads a drive (topics, field, time source), scores it and detects."""
+    """How ``analyze`` reads a drive (topics, field, time source), scores it and detects.
+    ``slice_s``: where an executor can score parts of a log on several workers, a log
+    longer than this is scored in slices of about this many seconds (None: in one piece)."""
 
     drive: DriveOptions = field(default_factory=DriveOptions)
     detection: DetectionOptions = field(default_factory=DetectionOptions)
     batch_size: int = 64
+    slice_s: float | None = None
 
 
 #: The share of a drive's camera frames the monitors must score for a "pass".

@@ -822,11 +822,20 @@ def analyze_command(
         int,
         typer.Option("--ray-retries", help="Times a task lost with its worker is tried again."),
     ] = 3,
+    slice_seconds: Annotated[
+        float | None,
+        typer.Option(
+            "--slice-seconds",
+            help="With --executor ray: score a log longer than this in time slices of about "
+            "this many seconds, one Ray task each, joined into the same result as one pass.",
+        ),
+    ] = None,
 ) -> None:
     """Score every frame with the monitors, find incidents and write the report."""
     import os
 
     from .ci_outputs import check_junit_target, github_annotations, write_junit
+    from .errors import UsageError
     from .folders import output_errors
     from .pipeline import analyze_logs
 
@@ -836,6 +845,8 @@ def analyze_command(
         if junit is not None:
             check_junit_target(junit)
         runner = _executor(executor, ray_address, ray_cpus, ray_gpus, ray_retries)
+        if slice_seconds is not None and runner is None:
+            raise UsageError("--slice-seconds needs --executor ray")
         results = analyze_logs(
             logs,
             out,
@@ -858,6 +869,7 @@ def analyze_command(
             verbose=VERBOSITY["verbose"],
             live=False if VERBOSITY["quiet"] else None,
             executor=runner,
+            slice_s=slice_seconds,
         )
         if junit is not None:
             with output_errors(junit):

@@ -18,7 +18,7 @@ Example::
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
@@ -310,6 +310,7 @@ class Drive:
         self.path = Path(path)
         self.reader = open_log(self.path)
         self._undecodable: set[int] = set()  # camera message ordinals that did not decode
+        self._absorbed: list[str] = []  # warnings of the parts read elsewhere (``absorb``)
         try:
             self.plan = build_plan(self.reader, **options)
         except BaseException:
@@ -319,7 +320,21 @@ class Drive:
     @property
     def warnings(self) -> list[str]:
         """Damage found while reading, in both passes."""
-        return list(dict.fromkeys([*self.plan.warnings, *self.reader.warnings]))
+        return list(dict.fromkeys([*self.plan.warnings, *self._absorbed, *self.reader.warnings]))
+
+    @property
+    def undecodable(self) -> set[int]:
+        """Camera message ordinals that did not decode in any pass so far."""
+        return set(self._undecodable)
+
+    def absorb(self, parts: Iterable[Any]) -> None:
+        """Take in what other readers of this log met while decoding parts of it for the
+        scoring pass (``scoring.parts.ScoredPart``): the frames they could not decode and
+        the damage they warned of, as if this drive had read them itself."""
+        for part in parts:
+            self._undecodable |= part.undecodable
+            self._absorbed.extend(w for w in part.warnings if w not in self._absorbed)
+        self.plan.quality.undecodable_frames = len(self._undecodable)
 
     def batches(
         self,
@@ -327,6 +342,8 @@ class Drive:
         batch_size: int = 64,
         also: Sequence[tuple[int, int]] = (),
         only: Sequence[int] | None = None,
+        span: tuple[int, int] | None = None,
+        blocks: bool = False,
     ) -> Iterator[FrameBatch]:
         """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
 
@@ -335,10 +352,14 @@ class Drive:
         was trained and calibrated on, whichever other monitors run beside it (resizing one
         shared decode would blur them differently). A frame whose image cannot be decoded is
         skipped and counted in ``plan.quality.undecodable_frames``. ``only`` restricts
-        decoding to those plan positions.
+        decoding to those plan positions, ``span = (start, stop)`` to those in
+        ``start..stop-1``. With ``blocks``, a batch holds the decodable frames of one block of
+        ``batch_size`` plan positions (``k * batch_size ..``), so that a pass over a part of
+        the plan that starts at a block meets the very batches a pass over all of it does.
         """
         plan = self.plan
         wanted = None if only is None else {int(i) for i in only}
+        start, stop = (0, len(plan)) if span is None else span
         sizes = [size, *dict.fromkeys(s for s in also if s != size)]
         decoders = {s: ImageDecoder(s) for s in sizes}
         camera, msgtype = plan.selection.camera_topic, plan.selection.camera_type
@@ -346,11 +367,11 @@ class Drive:
         picked: list[int] = []
         position = 0
         for message in self.reader.messages([camera]):
-            if position >= len(plan):
+            if position >= stop:
                 break
             if message.ordinal != plan.ordinal[position]:
                 continue
-            if wanted is not None and position not in wanted:
+            if position < start or (wanted is not None and position not in wanted):
                 position += 1
                 continue
             try:
@@ -363,13 +384,13 @@ class Drive:
                 self._undecodable.add(int(plan.ordinal[position]))
                 plan.quality.undecodable_frames = len(self._undecodable)
             position += 1
-            if len(picked) == batch_size:
+            full = position % batch_size == 0 if blocks else len(picked) == batch_size
+            if picked and full:
                 yield self._batch(picked, buffers, size)
                 buffers = {s: np.empty_like(b) for s, b in buffers.items()}
                 picked = []
         if picked:
-            count = len(picked)
-            yield self._batch(picked, {s: b[:count] for s, b in buffers.items()}, size)
+            yield self._batch(picked, buffers, size)
 
     def _batch(
         self,
@@ -378,13 +399,14 @@ class Drive:
         size: tuple[int, int],
     ) -> FrameBatch:
         index = np.asarray(picked, dtype=np.int64)
+        count = index.size  # a batch may hold fewer frames than its buffers
         return FrameBatch(
             index=index,
             stamp_ns=self.plan.stamp_ns[index],
-            images=buffers[size],
+            images=buffers[size][:count],
             steering=self.plan.steering[index],
             steering_next=self.plan.steering_next[index],
-            extra={s: b for s, b in buffers.items() if s != size},
+            extra={s: b[:count] for s, b in buffers.items() if s != size},
         )
 
     def close(self) -> None:

@@ -7,7 +7,9 @@
            -> report (``report/``: writes what it is given)
 
 The log is read in one scoring pass and, while it is still open, once more for only the
-frames the report shows; the report never opens it.
+frames the report shows; the report never opens it. An executor with several workers may
+score a long log's time slices on them instead (``scoring/parts.py``), joined into the very
+scores of one pass before detection.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from .analysis import Analysis, AnalyzeOptions
 from .ci_outputs import DriveResult
 from .detection.channels import DetectionOptions, check_rule_name, deviation_channel, sensor_channel
 from .detection.incidents import find_incidents
-from .drive import DriveOptions, FramePlan, open_drive
+from .drive import Drive, DriveOptions, FramePlan, open_drive
 from .errors import ForensicsError, UsageError
 from .evidence import gather_evidence
 from .folders import atomic_file, check_output_folder, claim_folder, output_errors
@@ -41,6 +43,7 @@ from .report.results_mcap import check_results_target
 from .scoring.drive_pass import frame_interval, score_drive, sfam_stride
 from .scoring.dssim import SfamMonitor
 from .scoring.energy import CfamMonitor
+from .scoring.parts import ScoredPart, Span, cut, join_parts, slice_spans, sum_timings
 from .terminal import printable
 
 FORMAT_NAMES = {"mcap": "MCAP", "ros1": "ROS 1 bag", "ros2": "ROS 2 bag", "ros2-file": "ROS 2 bag"}
@@ -69,6 +72,52 @@ def _check_range(path: Path, plan: FramePlan, name: str, low: float, high: float
         )
 
 
+#: Scores spans of a log as parts, each on its own (here or on other workers):
+#: ``spans -> [ScoredPart]``.
+PartRunner = Callable[[list[Span]], list[ScoredPart]]
+
+
+@contextmanager
+def _opened(
+    path: Path, cfam: CfamMonitor | None, sfam: SfamMonitor | None, options: AnalyzeOptions
+) -> Iterator[tuple[Drive, int | None]]:
+    """The log opened at the monitors' frame rate and checked against them: the drive and
+    the interval its plan was resampled to (None: not resampled)."""
+    interval = frame_interval(cfam, sfam)
+    with open_drive(path, options.drive) as drive:
+        median = drive.plan.quality.median_frame_interval_ns
+        _check_rate(path, drive.plan, interval)
+        resample = interval if median and median < 0.75 * interval else None
+        if resample is not None:
+            drive.plan = drive.plan.resampled(resample)
+        for monitor, name in ((cfam, "CFAM"), (sfam, "SFAM")):
+            if monitor is not None:
+                _check_range(path, drive.plan, name, monitor.scale.low, monitor.scale.high)
+        yield drive, resample
+
+
+def score_part(
+    path: Path | str,
+    cfam: CfamMonitor | None,
+    sfam: SfamMonitor | None,
+    options: AnalyzeOptions,
+    span: Span,
+) -> ScoredPart:
+    """Score the plan positions ``span`` of a log: one part of a sliced analysis."""
+    require_a_monitor(cfam, sfam)
+    with _opened(Path(path), cfam, sfam, options) as (drive, _):
+        timings: dict[str, float] = {}
+        scores = score_drive(drive, cfam, sfam, options.batch_size, None, timings, span)
+        return ScoredPart(
+            span[0],
+            span[1],
+            cut(scores, span),
+            set(drive.undecodable),
+            list(drive.reader.warnings),
+            timings,
+        )
+
+
 def analyze_drive(
     path: Path | str,
     cfam: CfamMonitor | None,
@@ -76,26 +125,32 @@ def analyze_drive(
     options: AnalyzeOptions,
     on_batch: Callable[[int, int], None] | None = None,
     evidence: bool = False,
+    parts: PartRunner | None = None,
 ) -> Analysis:
     """Score one drive, find its incidents and, with ``evidence``, gather what the report
-    shows of them. ``on_batch(done, total)`` reports the scoring pass's progress."""
+    shows of them. ``on_batch(done, total)`` reports the scoring pass's progress. With
+    ``parts`` and ``options.slice_s``, a log longer than a slice is scored in slices by
+    ``parts`` and joined (the same scores as one pass), the rest as here."""
     require_a_monitor(cfam, sfam)
     path = Path(path)
-    interval = frame_interval(cfam, sfam)
     stride = sfam_stride(cfam, sfam) if sfam is not None else 1
     detection = options.detection
-    with open_drive(path, options.drive) as drive:
-        median = drive.plan.quality.median_frame_interval_ns
-        _check_rate(path, drive.plan, interval)
-        resample = interval if median and median < 0.75 * interval else None
-        if resample is not None:
-            drive.plan = drive.plan.resampled(resample)
+    with _opened(path, cfam, sfam, options) as (drive, resample):
         plan = drive.plan
-        for monitor, name in ((cfam, "CFAM"), (sfam, "SFAM")):
-            if monitor is not None:
-                _check_range(path, plan, name, monitor.scale.low, monitor.scale.high)
         timings: dict[str, float] = {}
-        scores = score_drive(drive, cfam, sfam, options.batch_size, on_batch, timings)
+        spacing = resample or plan.quality.median_frame_interval_ns
+        spans = (
+            slice_spans(len(plan), spacing, options.slice_s, options.batch_size)
+            if parts is not None and options.slice_s is not None
+            else []
+        )
+        if len(spans) > 1 and parts is not None:
+            scored = parts(spans)
+            scores = join_parts(scored, len(plan), cfam, sfam)
+            drive.absorb(scored)
+            timings.update(sum_timings(scored))
+        else:
+            scores = score_drive(drive, cfam, sfam, options.batch_size, on_batch, timings)
         warnings = [*drive.warnings, *_damage_warnings(path, plan)]
         analysis = Analysis(path, plan, {}, [], None, warnings, resample, stride, timings)
         interval = analysis.frame_interval_ns
@@ -216,12 +271,15 @@ def analyze_logs(
     results_mcap: Path | None = None,
     verbose: bool = False,
     executor: Executor | None = None,
+    slice_s: float | None = None,
 ) -> list[DriveResult]:
     """Analyse every log and write one report each (``out`` itself for a single log, else
     ``out/<log name>/`` plus an ``out/index.html`` listing them). Every log, model and output
     folder is checked before the first frame is scored. ``echo`` gets a line per log, ``warn``
     (default: standard error) every warning. With ``keep_going`` a log that cannot be read or
-    analysed is recorded (its one-line error) and the others go on; without, it stops the run."""
+    analysed is recorded (its one-line error) and the others go on; without, it stops the run.
+    ``slice_s``: an ``executor`` that scores slices of a log on several workers (Ray's) splits
+    a longer log into slices of about this many seconds (``scoring/parts.py``)."""
     if warn is None:
         warn = _to_stderr
     if not logs:
@@ -242,7 +300,9 @@ def analyze_logs(
         window=window,
         trigger=trigger,
     )
-    options = AnalyzeOptions(drive or DriveOptions(), detection)
+    if slice_s is not None and not slice_s > 0:
+        raise UsageError("--slice-seconds must be positive")
+    options = AnalyzeOptions(drive or DriveOptions(), detection, slice_s=slice_s)
     unreadable: dict[Path, str] = {}
     for log in logs:
         try:
@@ -328,9 +388,10 @@ def run_job(
     echo: Callable[[str], None],
     warn: Callable[[str], None],
     live: bool = False,
+    parts: PartRunner | None = None,
 ) -> DriveResult:
-    """Analyse the job's log with the loaded monitors: its result, or the one-line error
-    that stopped it."""
+    """Analyse the job's log with the loaded monitors (its slices by ``parts``, where the
+    executor scores them elsewhere): its result, or the one-line error that stopped it."""
     try:
         summary = _analyze_one(
             job.log,
@@ -344,6 +405,7 @@ def run_job(
             echo,
             warn,
             job.verbose,
+            parts,
         )
     except ForensicsError as err:
         return DriveResult(job.log, None, error=str(err))
@@ -376,12 +438,13 @@ def _analyze_one(
     echo: Callable[[str], None],
     warn: Callable[[str], None],
     verbose: bool = False,
+    parts: PartRunner | None = None,
 ) -> dict[str, Any]:
     """Analyse one log, write its report, say what was found; return its summary."""
     update, stop = _progress_printer(log.name, live)
     started = time.perf_counter()
     try:
-        analysis = analyze_drive(log, cfam, sfam, options, update, evidence=True)
+        analysis = analyze_drive(log, cfam, sfam, options, update, evidence=True, parts=parts)
     finally:
         stop()
     seconds = time.perf_counter() - started

@@ -11,6 +11,11 @@ ratio (the speed-up; the ideal is about the number of cores, less Ray's start-up
 parallelism torch already finds inside one process). ``--one-thread`` adds a third run, one
 after the other with torch on one thread, as each Ray task runs (Ray gives a task of one CPU
 one thread): its ratio to the Ray run is how the tasks themselves scale over the cores.
+
+    python bench/fleet.py --drives 0 --long-log 240 [--slice-seconds 30]
+
+One long drive instead: analysed in one piece here, and on local Ray in time slices of
+``--slice-seconds`` (one task each, joined), with the same check and ratio.
 """
 
 from __future__ import annotations
@@ -48,14 +53,43 @@ def fleet(count: int, seconds: float) -> list[Path]:
 
 
 def timed_run(
-    logs: list[Path], out: Path, executor: Executor | None = None
+    logs: list[Path], out: Path, executor: Executor | None = None, slice_s: float | None = None
 ) -> tuple[float, list[dict[str, Any]]]:
     shutil.rmtree(out, ignore_errors=True)
     started = time.perf_counter()
     results = analyze_logs(
-        logs, out, CFAM, SFAM, echo=lambda line: None, live=False, executor=executor
+        logs,
+        out,
+        CFAM,
+        SFAM,
+        echo=lambda line: None,
+        live=False,
+        executor=executor,
+        slice_s=slice_s,
     )
     return time.perf_counter() - started, [r.as_record() for r in results]
+
+
+def long_log(seconds: float, slice_s: float, cpus: int) -> None:
+    """One long drive in one piece here, and in slices on a local Ray."""
+    DATA.mkdir(parents=True, exist_ok=True)
+    log = DATA / f"long-{seconds:g}s.mcap"
+    if not log.exists():
+        simulate(log, SimConfig(scenario="late-right", seed=7999, seconds=seconds))
+    frames = seconds * 20
+    out = DATA / "reports-long"
+    whole, here = timed_run([log], out / "whole")
+    executor = ray_executor(RayOptions(local_cpus=cpus))
+    sliced, there = timed_run([log], out / "sliced", executor, slice_s)
+    same = here == there
+    print(f"one drive of {seconds:g} s ({frames:.0f} frames), {cpus} CPUs")
+    print(f"in one piece (one process):     {whole:.1f} s ({frames / whole:.0f} frames/s)")
+    print(
+        f"local Ray, {slice_s:g} s slices a task: {sliced:.1f} s ({frames / sliced:.0f} frames/s)"
+    )
+    print(f"speed-up: {whole / sliced:.2f}x (cores: {cpus}); summaries identical: {same}")
+    if not same:
+        raise SystemExit("the sliced run's summary differs from the one-piece run's")
 
 
 def main() -> None:
@@ -64,7 +98,13 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--one-thread", action="store_true", help="add a one-thread run")
+    parser.add_argument("--long-log", type=float, default=0.0, help="one drive this long (s)")
+    parser.add_argument("--slice-seconds", type=float, default=30.0)
     args = parser.parse_args()
+    if args.long_log > 0:
+        long_log(args.long_log, args.slice_seconds, args.cpus)
+    if args.drives <= 0:
+        return
     logs = fleet(args.drives, args.seconds)
     frames = len(logs) * args.seconds * 20  # the default vehicle's 20 Hz camera
     out = DATA / "reports"

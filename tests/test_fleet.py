@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -139,7 +141,13 @@ def local_run(
     return _run(tiny_monitors, four_drives, out), _reports(out)
 
 
-def _run(setup: dict[str, Path], logs: list[Path], out: Path, executor: Any = None) -> list:
+def _run(
+    setup: dict[str, Path],
+    logs: list[Path],
+    out: Path,
+    executor: Any = None,
+    slice_s: float | None = None,
+) -> list:
     results = analyze_logs(
         logs,
         out,
@@ -149,6 +157,7 @@ def _run(setup: dict[str, Path], logs: list[Path], out: Path, executor: Any = No
         warn=lambda line: None,
         live=False,
         executor=executor,
+        slice_s=slice_s,
     )
     return [r.as_record() for r in results]
 
@@ -184,13 +193,10 @@ def test_ray_run_equals_the_local_run(
         _whole(report.parent)
 
 
-def test_a_worker_killed_mid_run_is_retried_and_every_report_is_whole(
-    local_ray: Any,
-    tiny_monitors: dict[str, Path],
-    four_drives: list[Path],
-    local_run: tuple[list, dict[str, Any]],
-    tmp_path: Path,
-) -> None:
+@contextmanager
+def killing_one_worker(task: str) -> Iterator[list[int]]:
+    """Inside, the first worker seen running a Ray task named ``task`` is killed mid-task;
+    yields the killed process ids (one, once it happened)."""
     import psutil
 
     killed: list[int] = []
@@ -199,7 +205,7 @@ def test_a_worker_killed_mid_run_is_retried_and_every_report_is_whole(
     def kill_one_worker() -> None:
         while not done.is_set() and not killed:
             for process in psutil.process_iter(["pid", "cmdline"]):
-                if "ray::analyze_task" in " ".join(process.info["cmdline"] or []):
+                if f"ray::{task}" in " ".join(process.info["cmdline"] or []):
                     time.sleep(0.2)  # well inside the task: it has loaded and is scoring
                     process.kill()
                     killed.append(process.info["pid"])
@@ -209,11 +215,42 @@ def test_a_worker_killed_mid_run_is_retried_and_every_report_is_whole(
     killer = threading.Thread(target=kill_one_worker)
     killer.start()
     try:
-        out = tmp_path / "ray"
-        got = _run(tiny_monitors, four_drives, out, ray_executor(RayOptions(retries=2)))
+        yield killed
     finally:
         done.set()
         killer.join()
+
+
+def test_long_logs_in_time_slices_on_ray_equal_the_local_run(
+    local_ray: Any,
+    tiny_monitors: dict[str, Path],
+    four_drives: list[Path],
+    local_run: tuple[list, dict[str, Any]],
+    tmp_path: Path,
+) -> None:
+    """The 14 s drives go in slices of about 2 s (64 frames), one nested task each (one of
+    them killed mid-slice and retried); the 6 s ones in one piece. Every report equals the
+    local run's."""
+    out = tmp_path / "ray"
+    with killing_one_worker("score_part_task") as killed:
+        got = _run(tiny_monitors, four_drives, out, ray_executor(RayOptions()), slice_s=2.0)
+    assert killed, "no slice ran as a task of its own"
+    assert got == local_run[0]
+    assert _reports(out) == local_run[1]
+    for log in four_drives:
+        _whole(out / log.name)
+
+
+def test_a_worker_killed_mid_run_is_retried_and_every_report_is_whole(
+    local_ray: Any,
+    tiny_monitors: dict[str, Path],
+    four_drives: list[Path],
+    local_run: tuple[list, dict[str, Any]],
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "ray"
+    with killing_one_worker("analyze_task") as killed:
+        got = _run(tiny_monitors, four_drives, out, ray_executor(RayOptions(retries=2)))
     assert killed, "no worker was running a task to kill"
     assert got == local_run[0]
     for log in four_drives:
@@ -230,4 +267,7 @@ def test_ray_options_are_checked(tmp_path: Path, tiny_monitors: dict[str, Path])
     result = runner.invoke(app, [*base, "--executor", "ray", "--ray-cpus", "0"])
     assert result.exit_code == 2
     assert "positive --ray-cpus" in result.stderr
+    result = runner.invoke(app, [*base, "--slice-seconds", "60"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "error: --slice-seconds needs --executor ray"
     assert not (tmp_path / "o").exists()

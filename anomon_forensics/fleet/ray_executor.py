@@ -20,7 +20,8 @@ from typing import Any
 from anomon_forensics.ci_outputs import DriveResult
 from anomon_forensics.errors import ForensicsError, UsageError
 from anomon_forensics.monitors import load_monitor
-from anomon_forensics.pipeline import Executor, JobOutcome, LogJob, run_job
+from anomon_forensics.pipeline import Executor, JobOutcome, LogJob, PartRunner, run_job, score_part
+from anomon_forensics.scoring.parts import ScoredPart, Span
 
 
 @dataclass(frozen=True)
@@ -59,8 +60,12 @@ def loaded_monitors(job: LogJob) -> tuple[Any, Any]:
     return _LOADED[key]
 
 
-def analyze_task(job: LogJob) -> tuple[DriveResult, list[tuple[str, str]]]:
-    """The body of one Ray task: the job's result and the lines it printed."""
+def analyze_task(
+    job: LogJob, options: RayOptions | None = None
+) -> tuple[DriveResult, list[tuple[str, str]]]:
+    """The body of one Ray task: the job's result and the lines it printed. A log longer
+    than ``job.options.slice_s`` is scored in slices, one nested task each (this task's CPUs
+    are free while it waits for them), and joined here."""
     lines: list[tuple[str, str]] = []
     try:
         cfam, sfam = loaded_monitors(job)
@@ -72,8 +77,33 @@ def analyze_task(job: LogJob) -> tuple[DriveResult, list[tuple[str, str]]]:
         sfam,
         lambda line: lines.append(("echo", line)),
         lambda line: lines.append(("warn", line)),
+        parts=None if job.options.slice_s is None else _part_runner(job, options or RayOptions()),
     )
     return result, lines
+
+
+def score_part_task(job: LogJob, span: Span) -> ScoredPart | str:
+    """The body of one slice's task: its scores, or the one-line error of the log."""
+    try:
+        cfam, sfam = loaded_monitors(job)
+        return score_part(job.log, cfam, sfam, job.options, span)
+    except ForensicsError as err:
+        return str(err)
+
+
+def _part_runner(job: LogJob, options: RayOptions) -> PartRunner:
+    """Scores a log's slices as nested Ray tasks, each retried like a log's task."""
+    ray = _import_ray()
+    task = _remote(ray, score_part_task, options)
+
+    def run(spans: list[Span]) -> list[ScoredPart]:
+        parts = ray.get([task.remote(job, span) for span in spans])
+        for part in parts:
+            if isinstance(part, str):  # the log itself failed: not worth retrying
+                raise UsageError(part)
+        return list(parts)
+
+    return run
 
 
 def _import_ray() -> Any:
@@ -84,6 +114,17 @@ def _import_ray() -> Any:
             "--executor ray needs the ray package: pip install 'anomon-forensics[fleet]'"
         ) from None
     return ray
+
+
+def _remote(ray: Any, function: Any, options: RayOptions) -> Any:
+    """``function`` as a Ray task reserving the options' resources, retried when its worker
+    is lost (not when it raises: an error of the log would come again)."""
+    return ray.remote(
+        num_cpus=options.num_cpus,
+        num_gpus=options.num_gpus,
+        max_retries=options.retries,
+        retry_exceptions=False,
+    )(function)
 
 
 def _start(ray: Any, options: RayOptions) -> bool:
@@ -113,13 +154,8 @@ def ray_executor(options: RayOptions) -> Executor:
 
     def run(jobs: list[LogJob]) -> Iterator[JobOutcome]:
         started_here = _start(ray, options)
-        task = ray.remote(
-            num_cpus=options.num_cpus,
-            num_gpus=options.num_gpus,
-            max_retries=options.retries,
-            retry_exceptions=False,
-        )(analyze_task)
-        pending = {task.remote(job): job for job in jobs}
+        task = _remote(ray, analyze_task, options)
+        pending = {task.remote(job, options): job for job in jobs}
         try:
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)

@@ -191,9 +191,10 @@ MAX_UPSCALE = 1.1
 class ImageDecoder:
     """Decodes the images of one topic straight to ``size = (width, height)``.
 
-    JPEGs decode at 1/2, 1/4 or 1/8 scale when the result (nearly) covers the target size: the
-    first frame is decoded in full to learn the source size, later frames use the reduced
-    decoder, which is several times faster than decoding in full and resizing.
+    JPEGs decode at 1/2, 1/4 or 1/8 scale when the result (nearly) covers the target size,
+    several times faster than decoding in full and resizing. The first frame is decoded in
+    full to learn the source size, then again as every later one is: a frame decodes to the
+    same pixels whichever frame a pass starts at (``scoring/parts.py`` relies on it).
     """
 
     def __init__(self, size: tuple[int, int]) -> None:
@@ -225,7 +226,14 @@ class ImageDecoder:
         if bgr is None:
             fmt = _child(message, "format")
             raise ImageError(f"cannot decode compressed image (format {fmt!r})")
-        if flag == cv2.IMREAD_COLOR:
+        if flag == cv2.IMREAD_COLOR and self._source_shape is None:
+            self._source_shape = (bgr.shape[0], bgr.shape[1])
+            reduced = self._reduced_flag()
+            if reduced != cv2.IMREAD_COLOR:
+                bgr = cv2.imdecode(data, reduced)
+                if bgr is None:
+                    raise ImageError("cannot decode compressed image at a reduced scale")
+        elif flag == cv2.IMREAD_COLOR:
             self._source_shape = (bgr.shape[0], bgr.shape[1])
         return self._fit(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 

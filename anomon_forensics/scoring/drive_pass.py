@@ -73,14 +73,22 @@ def score_drive(
     batch_size: int = 64,
     on_batch: Callable[[int, int], None] | None = None,
     timings: dict[str, float] | None = None,
+    span: tuple[int, int] | None = None,
 ) -> dict[str, MonitorScores]:
-    """Score every frame of ``drive.plan`` with the monitors given. ``on_batch(done, total)``
-    reports progress; ``timings`` gains the seconds spent per stage (decode, cfam, sfam)."""
+    """Score every frame of ``drive.plan`` with the monitors given, or with ``span = (start,
+    stop)`` the frames ``start..stop-1`` (the rest stay NaN): a part of a long log for one
+    worker (``slice_spans``). ``on_batch(done, total)`` reports progress; ``timings`` gains
+    the seconds spent per stage (decode, cfam, sfam).
+
+    A part's scores equal the whole pass's: batches follow blocks of ``batch_size`` plan
+    positions (a part starts at a block), and SFAM's first windows read the frames before
+    the part, as the whole pass carries them over from its previous batch."""
     timings = {} if timings is None else timings
     for stage in ("decode", "cfam", "sfam"):
         timings.setdefault(stage, 0.0)
     plan = drive.plan
     frames = len(plan)
+    start, stop = (0, frames) if span is None else span
     results: dict[str, MonitorScores] = {}
     if cfam is not None:
         results["cfam"] = _empty("cfam", frames, cfam)
@@ -93,9 +101,20 @@ def score_drive(
     carry = (history + 1) * stride
     carry_index = np.zeros(0, dtype=np.int64)
     carry_images = np.zeros((0, 1, 1, 3), dtype=np.uint8)
-    done = 0
     clock = time.perf_counter()
-    for batch in drive.batches(size=sizes[0], batch_size=batch_size, also=sizes[1:]):
+    if sfam is not None and start > 0:  # the frames SFAM's first windows of the part read
+        before = [
+            (b.index, b.images)
+            for b in drive.batches(sfam.image_size, batch_size, span=(max(0, start - carry), start))
+        ]
+        if before:
+            carry_index = np.concatenate([index for index, _ in before])
+            carry_images = np.concatenate([images for _, images in before])
+    done = 0
+    batches = drive.batches(
+        size=sizes[0], batch_size=batch_size, also=sizes[1:], span=(start, stop), blocks=True
+    )
+    for batch in batches:
         timings["decode"] += time.perf_counter() - clock
         clock = time.perf_counter()
         if cfam is not None:
@@ -115,12 +134,12 @@ def score_drive(
                 carry_images = np.zeros((0, *images.shape[1:]), dtype=np.uint8)
             index = np.concatenate([carry_index, batch.index])
             stack = np.concatenate([carry_images, images])
-            _score_sfam(sfam, plan, index, stack, results["sfam"], stride)
+            _score_sfam(sfam, plan, index, stack, results["sfam"], stride, start)
             carry_index, carry_images = index[-carry:], stack[-carry:]
             timings["sfam"] += time.perf_counter() - clock
         done += batch.index.size
         if on_batch is not None:
-            on_batch(done, frames)
+            on_batch(done, stop - start)
         clock = time.perf_counter()
     return results
 
@@ -132,9 +151,11 @@ def _score_sfam(
     images: npt.NDArray[np.uint8],
     result: MonitorScores,
     stride: int = 1,
+    first: int = 0,
 ) -> None:
     """Score every transition ``t -> t+s`` (``s`` = stride) whose frames
-    ``t-3s, .., t, t+s`` are all in ``images``; the score belongs to frame ``t+s``."""
+    ``t-3s, .., t, t+s`` are all in ``images`` and whose frame ``t+s``, which the score
+    belongs to, is at plan position ``first`` or later."""
     history = sfam.config.history
     offsets = np.arange(-history + 1, 2) * stride
     if index.size <= offsets[-1] - offsets[0]:
@@ -149,7 +170,7 @@ def _score_sfam(
     finite = np.isfinite(steering).all(axis=1)
     target_ids = frame_ids[:, -1]
     fresh = np.isnan(result.deviation[target_ids])  # not scored in an earlier batch
-    valid = consecutive & no_gap & finite & fresh
+    valid = consecutive & no_gap & finite & fresh & (target_ids >= first)
     if not valid.any():
         return
     window, steering, target_ids = window[valid], steering[valid], target_ids[valid]
