@@ -226,15 +226,14 @@ class ImageDecoder:
         if bgr is None:
             fmt = _child(message, "format")
             raise ImageError(f"cannot decode compressed image (format {fmt!r})")
-        if flag == cv2.IMREAD_COLOR and self._source_shape is None:
+        if flag == cv2.IMREAD_COLOR:
+            first = self._source_shape is None
             self._source_shape = (bgr.shape[0], bgr.shape[1])
-            reduced = self._reduced_flag()
-            if reduced != cv2.IMREAD_COLOR:
+            reduced = self._reduced_flag() if is_jpeg and first else cv2.IMREAD_COLOR
+            if reduced != cv2.IMREAD_COLOR:  # the first frame, as every later one decodes
                 bgr = cv2.imdecode(data, reduced)
                 if bgr is None:
                     raise ImageError("cannot decode compressed image at a reduced scale")
-        elif flag == cv2.IMREAD_COLOR:
-            self._source_shape = (bgr.shape[0], bgr.shape[1])
         return self._fit(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
     def decode(self, message: Any, msgtype: str) -> np.ndarray:
