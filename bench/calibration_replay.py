@@ -1,6 +1,7 @@
 """Calibration and trigger rules replayed on scores kept from one scoring pass, per vehicle.
 
-    python bench/calibration_replay.py [--vehicles sedan van shuttle compact]
+    python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
+                                       [--nominal-minutes 16]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
 scores takes seconds. This bench scores each drive once (cached under
@@ -13,11 +14,12 @@ to the unseen drives exactly as ``evaluate`` does, printing per vehicle and chan
 - false alarms on the unseen nominal drives (measured, per hour);
 - event recall and median latency on the channel's own fault class.
 
-Vehicles and drives: ``sedan`` is the simulator's default with the shipped monitors, the
-calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
+Vehicles and drives: ``shipped`` is the simulator's default car with the shipped monitors,
+the calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
 ``bench/evaluation.py``; the others are the variants of ``bench/generalisation.py``, whose
 trained models and drives it reads from ``bench/_data/generalisation/<vehicle>/`` (a
-variant not trained there yet is skipped). Nothing here is used to choose a detection
+variant not trained there yet is skipped), with ``--nominal-minutes`` of its unseen nominal
+drives (those ``bench/generalisation.py`` was run with). Nothing here is used to choose a detection
 setting on the unseen drives: they are only counted.
 """
 
@@ -64,10 +66,12 @@ class Drive:
     faults: list[dict[str, Any]]
 
 
-def vehicle_sets(vehicle: str) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
+def vehicle_sets(
+    vehicle: str, nominal_minutes: float
+) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
     """The vehicle's model files, calibration drives and evaluation drives (None: the
     variant has no trained models yet)."""
-    if vehicle == "sedan":
+    if vehicle == "shipped":
         from evaluation import evaluation_set
 
         from anomon_forensics.shipped import CFAM, SFAM, calibration_drives
@@ -84,7 +88,7 @@ def vehicle_sets(vehicle: str) -> tuple[dict[str, Path], list[Path], list[Path]]
     models = {k: p for k, p in models.items() if p.is_file()}
     if not models:
         return None
-    sets = generalisation.drives(folder, vehicle, 16.0, 2)
+    sets = generalisation.drives(folder, vehicle, nominal_minutes, 2)
     return models, sets["calibration"], sets["evaluation"]
 
 
@@ -132,11 +136,13 @@ def _load(path: Path) -> Drive:
         )
 
 
-def scored(vehicle: str) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
+def scored(
+    vehicle: str, nominal_minutes: float
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
     """Per monitor: its record and its calibration drives' scores (each scored alone, as
     ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
     as ``evaluate`` does). Cached."""
-    sets = vehicle_sets(vehicle)
+    sets = vehicle_sets(vehicle, nominal_minutes)
     if sets is None:
         return None
     paths, calibration, evaluation = sets
@@ -186,11 +192,12 @@ def _outcomes(
         "median_latency_s": float(np.median(latencies)) if latencies else None,
         "false_alarms": alarms,
         "per_hour": alarms / hours if hours else None,
+        "nominal_hours": hours,
     }
 
 
-def replay(vehicle: str, per_hour: float) -> list[dict[str, Any]]:
-    found = scored(vehicle)
+def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[str, Any]]:
+    found = scored(vehicle, nominal_minutes)
     if found is None:
         print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
         return []
@@ -237,6 +244,7 @@ def replay(vehicle: str, per_hour: float) -> list[dict[str, Any]]:
                     "rule": rule.describe(),
                     "sensitivity": stored["sensitivity"],
                     "predicted_per_hour": estimate["per_hour"],
+                    "interval": [estimate["low"], estimate["high"]],
                     "supported": estimate["supported"],
                     "note": estimate["note"],
                     **_outcomes(
@@ -254,6 +262,7 @@ def replay(vehicle: str, per_hour: float) -> list[dict[str, Any]]:
                 "rule": "any part",
                 "sensitivity": float("nan"),
                 "predicted_per_hour": sensor_predicted,
+                "interval": [float("nan"), float("nan")],
                 "supported": all(r["supported"] for r in rows if r["channel"].endswith("-sensor")),
                 "note": "",
                 **_outcomes(drives, either, "sensor"),
@@ -264,15 +273,21 @@ def replay(vehicle: str, per_hour: float) -> list[dict[str, Any]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--vehicles", nargs="+", default=["sedan", "van", "shuttle", "compact"])
+    parser.add_argument(
+        "--vehicles", nargs="+", default=["shipped", "compact", "shuttle", "sedan", "van"]
+    )
     parser.add_argument("--false-alarms-per-hour", type=float, default=1.0)
+    parser.add_argument("--nominal-minutes", type=float, default=16.0)
     args = parser.parse_args()
     for vehicle in args.vehicles:
-        for row in replay(vehicle, args.false_alarms_per_hour):
+        rows = replay(vehicle, args.false_alarms_per_hour, args.nominal_minutes)
+        for row in rows:
             latency = row["median_latency_s"]
+            low, high = row["interval"]
             print(
                 f"{row['vehicle']:8} {row['channel']:12} {row['rule']:38} "
                 f"sens {row['sensitivity']:.3g}  predicted {row['predicted_per_hour']:.2g}/h "
+                f"({low:.2g}-{high:.2g}) "
                 f"{'supported' if row['supported'] else 'UNSUPPORTED'}  "
                 f"measured {row['false_alarms']} ({row['per_hour']:.2g}/h)  "
                 f"own faults {row['detected']}"
@@ -281,6 +296,16 @@ def main() -> None:
             )
             if row["note"]:
                 print(f"         note: {row['note']}")
+        channels = [r for r in rows if not r["channel"].endswith("-sensor")]
+        if channels:
+            alarms = sum(r["false_alarms"] for r in channels)
+            predicted = sum(r["predicted_per_hour"] for r in channels)
+            hours = channels[0]["nominal_hours"]
+            print(
+                f"{vehicle:8} all channels: predicted {predicted:.2g}/h, measured {alarms} "
+                f"in {hours * 60:.0f} min ({alarms / hours:.2g}/h)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

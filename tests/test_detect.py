@@ -12,7 +12,7 @@ from anomon_forensics.detection.sensor import (
     curve_features,
     fit_norm,
 )
-from anomon_forensics.detection.tail import fit_gpd, fit_tail
+from anomon_forensics.detection.tail import fit_gpd, fit_tail, poisson_upper, rate_interval
 from anomon_forensics.detection.triggers import (
     TriggerRule,
     alarms,
@@ -129,6 +129,50 @@ def test_the_tail_extrapolates_a_known_rate() -> None:
     level = tail.level_for(0.5)
     assert tail.rate(level) == pytest.approx(0.5, rel=1e-6)
     assert level == pytest.approx(np.log(400), rel=0.1)
+
+
+def test_a_light_tail_is_extrapolated_no_lighter_than_exponential() -> None:
+    rng = np.random.default_rng(13)
+    peaks = rng.uniform(0.0, 1.0, 500)  # bounded at 1: a GPD of shape -1 fits best
+    assert fit_gpd(peaks[peaks > 0.8] - 0.8)[0] < 0
+    tail = fit_tail(peaks, 1.0)
+    assert tail.shape == 0.0
+    # beyond the highest peak seen, rare alarms remain possible: the rate falls, never to 0
+    assert 0.0 < tail.rate(1.2) < tail.rate(1.0) < tail.rate(0.9)
+    assert tail.level_for(0.5) > peaks.max()
+
+
+def test_a_tail_is_fitted_on_many_episodes_only() -> None:
+    rng = np.random.default_rng(14)
+    few = fit_tail(rng.exponential(1.0, 49), 0.1)  # fewer than 10 exceedances at 20 %
+    assert not few.fitted
+    assert fit_tail(rng.exponential(1.0, 50), 0.1).fitted
+
+
+def test_poisson_upper_bound() -> None:
+    assert poisson_upper(0, 0.05) == pytest.approx(-np.log(0.05), rel=1e-6)  # 3.0
+    assert poisson_upper(5, 0.05) == pytest.approx(10.513, rel=1e-3)
+
+
+def test_a_level_above_every_peak_is_not_called_safe() -> None:
+    """Too few episodes to fit: the interval is at least the Poisson one of seeing none."""
+    peaks = np.array([0.5, 1.0, 2.0])
+    low, high = rate_interval([(peaks, 0.1)], 3.0)
+    assert low == 0.0
+    assert high == pytest.approx(poisson_upper(0, 0.05) / 0.1, rel=1e-6)  # 30 per hour
+
+
+def test_the_interval_widens_when_one_drive_holds_the_tail() -> None:
+    """A drive's episodes come from one road: resampling whole drives shows how much the
+    rate depends on which roads were driven."""
+    rng = np.random.default_rng(15)
+    spread = [(rng.exponential(1.0, 100), 0.25) for _ in range(4)]
+    held = [(p.copy(), h) for p, h in spread]
+    held[0] = (np.concatenate([held[0][0], rng.uniform(6.0, 9.0, 20)]), 0.25)
+    even = [(np.concatenate([p, rng.uniform(6.0, 9.0, 5)]), h) for p, h in spread]
+    low_held, high_held = rate_interval(held, 6.0)
+    low_even, high_even = rate_interval(even, 6.0)
+    assert high_held - low_held > 1.5 * (high_even - low_even)
 
 
 def test_episodes_never_span_two_drives() -> None:

@@ -8,9 +8,12 @@ be fitted (enough episodes to extrapolate) are preferred to those set above the 
 by a margin, and rules a fault can set off to those it cannot: a rule alarming only on scores
 beyond the channel's ``reach`` (for a monitor, its candidate grid's span: no recorded command
 inside the grid lies farther from the curve's minimum) would never fire, whatever its
-estimate says. The estimate is stored
-with a bootstrap interval, the minutes of driving it rests on, and a leave-one-drive-out check
-(each drive in turn is left out, the rest calibrate, and its alarms are counted).
+estimate says. The estimate is stored with a 90 % interval (whole drives resampled, so that
+a tail that one drive's roads hold is seen as the chance it is), the minutes of driving it
+rests on, and a leave-one-drive-out check (each drive in turn is left out, the rest
+calibrate, and its alarms are counted). It is called supported only where a tail was fitted
+on many episodes, its interval stays within :data:`SUPPORT_FACTOR` of the target, and the
+drives left out agree.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .tail import TailFit, fit_tail, rate_interval
+from .tail import EXCEEDANCE_SHARE, MIN_EXCEEDANCES, TailFit, fit_tail, rate_interval
 from .triggers import TriggerRule, alarms, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
@@ -42,6 +45,8 @@ KOFN_EPISODE_QUANTILE = 0.9
 #: An estimate whose interval or leave-one-out rate exceeds the target this many times over
 #: is not supported by the data.
 SUPPORT_FACTOR = 5.0
+#: Fewest episodes a tail is fitted on.
+MIN_EPISODES = math.ceil(MIN_EXCEEDANCES / EXCEEDANCE_SHARE)
 
 
 def episode_peaks(statistics: Sequence[FloatArray], base: float) -> FloatArray:
@@ -117,6 +122,8 @@ class _Candidate:
     choice: float
     tail: TailFit
     statistics: list[FloatArray]
+    #: Episodes are the runs of the statistic over this.
+    episode_base: float
 
 
 def _cusum_candidate(
@@ -128,7 +135,7 @@ def _cusum_candidate(
     tail = fit_tail(episode_peaks(statistics, 0.0), hours)
     level = max(MIN_CUSUM_LEVEL, tail.level_for(per_hour))
     return _Candidate(
-        TriggerRule("cusum", reference, level, interval_ns=ns), quantile, tail, statistics
+        TriggerRule("cusum", reference, level, interval_ns=ns), quantile, tail, statistics, 0.0
     )
 
 
@@ -140,7 +147,13 @@ def _kofn_candidate(
     base = float(np.quantile(pooled, KOFN_EPISODE_QUANTILE))
     tail = fit_tail(episode_peaks(statistics, base), hours)
     threshold = max(floor, tail.level_for(per_hour), base)
-    return _Candidate(TriggerRule("k-of-n", threshold, 0.0, k, n, ns), float(k), tail, statistics)
+    rule = TriggerRule("k-of-n", threshold, 0.0, k, n, ns)
+    return _Candidate(rule, float(k), tail, statistics, base)
+
+
+def _hours(score: FloatArray, interval_ns: int) -> float:
+    """The driving behind a drive's scored frames."""
+    return int(np.isfinite(score).sum()) * interval_ns / 3.6e12
 
 
 def _sensitivity(rule: TriggerRule, frames_per_horizon: float) -> float:
@@ -159,7 +172,7 @@ def _fit(
     choice: float | None = None,
 ) -> list[_Candidate]:
     """Every candidate of ``rule`` (only ``choice``, a quantile or k, when given)."""
-    hours = sum(int(np.isfinite(s).sum()) for s in scores) * interval_ns / 3.6e12
+    hours = sum(_hours(s, interval_ns) for s in scores)
     if rule == "cusum":
         quantiles = CUSUM_QUANTILES if choice is None else (choice,)
         return [_cusum_candidate(scores, q, per_hour, hours, floor, interval_ns) for q in quantiles]
@@ -219,7 +232,11 @@ def calibrate_channel(
     level = best.rule.level if rule == "cusum" else best.rule.reference
     tail = best.tail
     expected = tail.rate(level)
-    low, high = rate_interval(tail.peaks, tail.hours, level)
+    per_drive = [
+        (episode_peaks([s], best.episode_base), _hours(d, interval_ns))
+        for s, d in zip(best.statistics, drives, strict=True)
+    ]
+    low, high = rate_interval(per_drive, level)
     check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
     minutes = tail.hours * 60.0
     estimate = FalseAlarmEstimate(
@@ -253,8 +270,9 @@ def support_note(estimate: FalseAlarmEstimate, fitted: bool, episodes: int) -> s
     if not fitted:
         return (
             f"the data cannot support {target}: {episodes} episodes of nominal evidence in "
-            f"{estimate.minutes:.0f} min are too few to extrapolate; the level is set above "
-            "the highest seen; calibrate on more nominal driving"
+            f"{estimate.minutes:.0f} min are too few to extrapolate (a tail is fitted on "
+            f"{MIN_EPISODES} or more); the level is set above the highest seen; calibrate on "
+            "more nominal driving"
         )
     limit = SUPPORT_FACTOR * estimate.target_per_hour
     if estimate.high > limit:

@@ -4,11 +4,19 @@ The exceedances of a statistic's episode peaks over a high base level follow a g
 Pareto distribution (Pickands-Balkema-de Haan; used for streaming anomaly thresholds by SPOT,
 Siffer et al., KDD 2017). Fitted by maximum likelihood, it extrapolates the rate of alarms at
 levels that a few minutes of nominal driving never reach.
+
+Two choices keep the extrapolation from claiming more than minutes of driving hold:
+the tail is taken no lighter than exponential (a fitted negative shape would put a hard end
+point just past the highest peak seen, and call every level beyond it safe), and a tail is
+fitted only where its exceedances are a small share of many episodes (with few, the "tail"
+is the whole distribution). The interval resamples whole drives: one drive's episodes come
+from one road, and its sharp bends give several at once.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +26,8 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Fewest exceedances a tail is fitted on; fewer make the fit a guess.
 MIN_EXCEEDANCES = 10
-#: Share of the episode peaks taken as exceedances (at least MIN_EXCEEDANCES, at most 200).
+#: Share of the episode peaks taken as exceedances (at most 200). A tail is fitted only on
+#: ``MIN_EXCEEDANCES / EXCEEDANCE_SHARE`` episodes or more, so its base is a high level.
 EXCEEDANCE_SHARE = 0.2
 #: The shape is kept inside this range: beyond it one extreme peak decides the whole fit.
 SHAPE_RANGE = (-0.5, 1.0)
@@ -123,17 +132,15 @@ class TailFit:
         ratio = base_rate / per_hour
         if abs(self.shape) < 1e-9:
             return self.base + self.scale * math.log(ratio)
-        if self.shape < 0:  # a bounded tail: never above its end point
-            end = self.base - self.scale / self.shape
-            return min(end, self.base + self.scale / self.shape * (ratio**self.shape - 1.0))
         return self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
 
 
 def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
-    """Fit the tail of episode ``peaks (P,)`` observed over ``hours`` of driving."""
+    """Fit the tail of episode ``peaks (P,)`` observed over ``hours`` of driving: a GPD of
+    shape at least 0 (see the module)."""
     peaks = np.sort(np.asarray(peaks, dtype=np.float64))
     count = peaks.size
-    take = min(count - 1, max(MIN_EXCEEDANCES, min(200, round(EXCEEDANCE_SHARE * count))))
+    take = min(200, math.floor(EXCEEDANCE_SHARE * count))
     if take < MIN_EXCEEDANCES:
         return TailFit(peaks, hours, float(peaks.max(initial=0.0)), 0, 0.0, 1.0)
     base = float(peaks[count - take - 1])
@@ -142,27 +149,57 @@ def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
     if excess.size < MIN_EXCEEDANCES:
         return TailFit(peaks, hours, float(peaks.max()), 0, 0.0, 1.0)
     shape, scale = fit_gpd(excess)
+    if shape < 0:  # no lighter than exponential, whose likelihood's best scale is the mean
+        shape, scale = 0.0, float(excess.mean())
     return TailFit(peaks, hours, base, int(excess.size), shape, scale)
 
 
+def poisson_upper(count: int, probability: float) -> float:
+    """The mean ``mu`` under which seeing at most ``count`` events has ``probability``
+    (one-sided upper confidence bound of a Poisson mean: 3.0 for 0 events at 0.05)."""
+
+    def at_most(mu: float) -> float:
+        term = total = math.exp(-mu)
+        for i in range(1, count + 1):
+            term *= mu / i
+            total += term
+        return total
+
+    low, high = 0.0, count + 10.0 * math.sqrt(count + 1) + 10.0
+    for _ in range(100):  # bisection: at_most falls as mu grows
+        middle = (low + high) / 2
+        low, high = (middle, high) if at_most(middle) > probability else (low, middle)
+    return (low + high) / 2
+
+
 def rate_interval(
-    peaks: FloatArray,
-    hours: float,
+    drives: Sequence[tuple[FloatArray, float]],
     level: float,
     coverage: float = 0.9,
     resamples: int = 200,
     seed: int = 0,
 ) -> tuple[float, float]:
-    """A bootstrap interval of the rate of episodes over ``level``: the episodes are resampled
-    (their number Poisson about the observed one) and the tail fitted again each time."""
+    """A bootstrap interval of the rate of episodes over ``level`` from ``drives``, each its
+    episode peaks and hours. With two drives or more, whole drives are resampled; with one,
+    its episodes (their number Poisson about the observed one). The tail is fitted again
+    each time. Where no tail can be fitted, the interval is at least the Poisson one of the
+    count over the level, so that a level above every peak seen is not called safe."""
     rng = np.random.default_rng(seed)
+    peaks = np.concatenate([p for p, _ in drives]) if drives else np.zeros(0)
+    hours = sum(h for _, h in drives)
     rates = []
     for _ in range(resamples):
-        count = int(rng.poisson(peaks.size))
-        if count == 0:
-            rates.append(0.0)
-            continue
-        rates.append(fit_tail(rng.choice(peaks, count, replace=True), hours).rate(level))
+        if len(drives) >= 2:
+            chosen = [drives[i] for i in rng.integers(0, len(drives), len(drives))]
+            sample = np.concatenate([p for p, _ in chosen])
+            span = sum(h for _, h in chosen)
+        else:
+            sample = rng.choice(peaks, int(rng.poisson(peaks.size)), replace=True)
+            span = hours
+        rates.append(fit_tail(sample, span).rate(level) if sample.size and span > 0 else 0.0)
     tail = (1.0 - coverage) / 2
-    low, high = np.quantile(np.asarray(rates), [tail, 1.0 - tail])
-    return float(low), float(high)
+    low, high = (float(v) for v in np.quantile(np.asarray(rates), [tail, 1.0 - tail]))
+    if not fit_tail(peaks, hours).fitted and hours > 0:
+        count = int(np.count_nonzero(peaks > level))
+        high = max(high, poisson_upper(count, tail) / hours)
+    return low, high
