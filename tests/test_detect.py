@@ -155,11 +155,14 @@ def test_poisson_upper_bound() -> None:
 
 
 def test_a_level_above_every_peak_is_not_called_safe() -> None:
-    """Too few episodes to fit: the interval is at least the Poisson one of seeing none."""
+    """Too few episodes to fit: the Poisson interval and median of the count over the level."""
     peaks = np.array([0.5, 1.0, 2.0])
     low, high = rate_interval([(peaks, 0.1)], 3.0)
     assert low == 0.0
     assert high == pytest.approx(poisson_upper(0, 0.05) / 0.1, rel=1e-6)  # 30 per hour
+    assert fit_tail(peaks, 0.1).rate(3.0) == pytest.approx(np.log(2) / 0.1, rel=1e-6)
+    low, high = rate_interval([(peaks, 0.1)], 0.7)  # two seen over it
+    assert (low, high) == pytest.approx((0.3554 / 0.1, 6.2958 / 0.1), rel=1e-3)
 
 
 def test_the_interval_widens_when_one_drive_holds_the_tail() -> None:

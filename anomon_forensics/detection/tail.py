@@ -109,11 +109,16 @@ class TailFit:
         return self.exceedances >= MIN_EXCEEDANCES
 
     def rate(self, level: float) -> float:
-        """Episodes per hour whose peak exceeds ``level``."""
+        """Episodes per hour whose peak exceeds ``level``. Without a fitted tail, the
+        median-unbiased Poisson rate of those seen (0.69 / hours where none was: a level
+        above every peak of a few minutes is not a rate of zero)."""
         if self.hours <= 0:
             return math.inf
-        if level < self.base or not self.fitted:
-            return float(np.count_nonzero(self.peaks > level) / self.hours)
+        count = int(np.count_nonzero(self.peaks > level))
+        if not self.fitted:
+            return poisson_upper(count, 0.5) / self.hours
+        if level < self.base:
+            return count / self.hours
         base_rate = self.exceedances / self.hours
         return float(base_rate * gpd_survival(level - self.base, self.shape, self.scale))
 
@@ -182,11 +187,16 @@ def rate_interval(
     """A bootstrap interval of the rate of episodes over ``level`` from ``drives``, each its
     episode peaks and hours. With two drives or more, whole drives are resampled; with one,
     its episodes (their number Poisson about the observed one). The tail is fitted again
-    each time. Where no tail can be fitted, the interval is at least the Poisson one of the
-    count over the level, so that a level above every peak seen is not called safe."""
+    each time. Where no tail can be fitted, the exact Poisson interval of the count over the
+    level, so that a level above every peak seen is not called safe."""
     rng = np.random.default_rng(seed)
     peaks = np.concatenate([p for p, _ in drives]) if drives else np.zeros(0)
     hours = sum(h for _, h in drives)
+    tail = (1.0 - coverage) / 2
+    if not fit_tail(peaks, hours).fitted and hours > 0:
+        count = int(np.count_nonzero(peaks > level))
+        low = poisson_upper(count - 1, 1.0 - tail) / hours if count else 0.0
+        return low, poisson_upper(count, tail) / hours
     rates = []
     for _ in range(resamples):
         if len(drives) >= 2:
@@ -197,9 +207,5 @@ def rate_interval(
             sample = rng.choice(peaks, int(rng.poisson(peaks.size)), replace=True)
             span = hours
         rates.append(fit_tail(sample, span).rate(level) if sample.size and span > 0 else 0.0)
-    tail = (1.0 - coverage) / 2
-    low, high = (float(v) for v in np.quantile(np.asarray(rates), [tail, 1.0 - tail]))
-    if not fit_tail(peaks, hours).fitted and hours > 0:
-        count = int(np.count_nonzero(peaks > level))
-        high = max(high, poisson_upper(count, tail) / hours)
-    return low, high
+    low, high = np.quantile(np.asarray(rates), [tail, 1.0 - tail])
+    return float(low), float(high)
