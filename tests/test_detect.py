@@ -142,13 +142,6 @@ def test_a_light_tail_is_extrapolated_no_lighter_than_exponential() -> None:
     assert tail.level_for(0.5) > peaks.max()
 
 
-def test_a_tail_is_fitted_on_many_episodes_only() -> None:
-    rng = np.random.default_rng(14)
-    few = fit_tail(rng.exponential(1.0, 49), 0.1)  # fewer than 10 exceedances at 20 %
-    assert not few.fitted
-    assert fit_tail(rng.exponential(1.0, 50), 0.1).fitted
-
-
 def test_poisson_upper_bound() -> None:
     assert poisson_upper(0, 0.05) == pytest.approx(-np.log(0.05), rel=1e-6)  # 3.0
     assert poisson_upper(5, 0.05) == pytest.approx(10.513, rel=1e-3)

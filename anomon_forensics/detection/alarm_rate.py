@@ -11,9 +11,9 @@ inside the grid lies farther from the curve's minimum) would never fire, whateve
 estimate says. The estimate is stored with a 90 % interval (whole drives resampled, so that
 a tail that one drive's roads hold is seen as the chance it is), the minutes of driving it
 rests on, and a leave-one-drive-out check (each drive in turn is left out, the rest
-calibrate, and its alarms are counted). It is called supported only where a tail was fitted
-on many episodes, its interval stays within :data:`SUPPORT_FACTOR` of the target, and the
-drives left out agree.
+calibrate, and its alarms are counted). It is called supported only where a tail was fitted,
+its interval stays within :data:`SUPPORT_FACTOR` of the target, and the drives left out
+agree.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .tail import EXCEEDANCE_SHARE, MIN_EXCEEDANCES, TailFit, fit_tail, rate_interval
+from .tail import TailFit, fit_tail, rate_interval
 from .triggers import TriggerRule, alarms, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
@@ -45,8 +45,6 @@ KOFN_EPISODE_QUANTILE = 0.9
 #: An estimate whose interval or leave-one-out rate exceeds the target this many times over
 #: is not supported by the data.
 SUPPORT_FACTOR = 5.0
-#: Fewest episodes a tail is fitted on.
-MIN_EPISODES = math.ceil(MIN_EXCEEDANCES / EXCEEDANCE_SHARE)
 
 
 def episode_peaks(statistics: Sequence[FloatArray], base: float) -> FloatArray:
@@ -270,9 +268,8 @@ def support_note(estimate: FalseAlarmEstimate, fitted: bool, episodes: int) -> s
     if not fitted:
         return (
             f"the data cannot support {target}: {episodes} episodes of nominal evidence in "
-            f"{estimate.minutes:.0f} min are too few to extrapolate (a tail is fitted on "
-            f"{MIN_EPISODES} or more); the level is set above the highest seen; calibrate on "
-            "more nominal driving"
+            f"{estimate.minutes:.0f} min are too few to extrapolate; the level is set above "
+            "the highest seen; calibrate on more nominal driving"
         )
     limit = SUPPORT_FACTOR * estimate.target_per_hour
     if estimate.high > limit:

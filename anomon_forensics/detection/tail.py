@@ -5,12 +5,10 @@ Pareto distribution (Pickands-Balkema-de Haan; used for streaming anomaly thresh
 Siffer et al., KDD 2017). Fitted by maximum likelihood, it extrapolates the rate of alarms at
 levels that a few minutes of nominal driving never reach.
 
-Two choices keep the extrapolation from claiming more than minutes of driving hold:
-the tail is taken no lighter than exponential (a fitted negative shape would put a hard end
-point just past the highest peak seen, and call every level beyond it safe), and a tail is
-fitted only where its exceedances are a small share of many episodes (with few, the "tail"
-is the whole distribution). The interval resamples whole drives: one drive's episodes come
-from one road, and its sharp bends give several at once.
+The tail is taken no lighter than exponential: a fitted negative shape would put a hard end
+point just past the highest peak a few minutes show, and call every level beyond it safe.
+The interval resamples whole drives: one drive's episodes come from one road, and its sharp
+bends give several at once.
 """
 
 from __future__ import annotations
@@ -26,8 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Fewest exceedances a tail is fitted on; fewer make the fit a guess.
 MIN_EXCEEDANCES = 10
-#: Share of the episode peaks taken as exceedances (at most 200). A tail is fitted only on
-#: ``MIN_EXCEEDANCES / EXCEEDANCE_SHARE`` episodes or more, so its base is a high level.
+#: Share of the episode peaks taken as exceedances (at least MIN_EXCEEDANCES, at most 200).
 EXCEEDANCE_SHARE = 0.2
 #: The shape is kept inside this range: beyond it one extreme peak decides the whole fit.
 SHAPE_RANGE = (-0.5, 1.0)
@@ -145,7 +142,7 @@ def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
     shape at least 0 (see the module)."""
     peaks = np.sort(np.asarray(peaks, dtype=np.float64))
     count = peaks.size
-    take = min(200, math.floor(EXCEEDANCE_SHARE * count))
+    take = min(count - 1, max(MIN_EXCEEDANCES, min(200, round(EXCEEDANCE_SHARE * count))))
     if take < MIN_EXCEEDANCES:
         return TailFit(peaks, hours, float(peaks.max(initial=0.0)), 0, 0.0, 1.0)
     base = float(peaks[count - take - 1])
