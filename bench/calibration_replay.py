@@ -173,6 +173,7 @@ def _outcomes(
 ) -> dict[str, Any]:
     grace = int(GRACE_S * 1e9)
     hits, latencies, windows = 0, [], 0
+    missed: dict[str, int] = {}
     for drive, fired in zip(drives, fires, strict=True):
         for fault in drive.faults:
             if fault.get("fault_class") != fault_class:
@@ -184,11 +185,15 @@ def _outcomes(
             if outcome.detected:
                 hits += 1
                 latencies.append(outcome.latency_s)
+            else:
+                kind = str(fault.get("kind", "?"))
+                missed[kind] = missed.get(kind, 0) + 1
     nominal = [f for d, f in zip(drives, fires, strict=True) if not d.faults]
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
     alarms = sum(alarm_onsets(f) for f in nominal)
     return {
         "detected": f"{hits}/{windows}",
+        "missed": missed,
         "median_latency_s": float(np.median(latencies)) if latencies else None,
         "false_alarms": alarms,
         "per_hour": alarms / hours if hours else None,
@@ -291,7 +296,8 @@ def main() -> None:
                 f"{'supported' if row['supported'] else 'UNSUPPORTED'}  "
                 f"measured {row['false_alarms']} ({row['per_hour']:.2g}/h)  "
                 f"own faults {row['detected']}"
-                + (f" at {latency:.2f} s" if latency is not None else ""),
+                + (f" at {latency:.2f} s" if latency is not None else "")
+                + "".join(f", missed {n} {kind}" for kind, n in row["missed"].items()),
                 flush=True,
             )
             if row["note"]:

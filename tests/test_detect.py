@@ -131,17 +131,6 @@ def test_the_tail_extrapolates_a_known_rate() -> None:
     assert level == pytest.approx(np.log(400), rel=0.1)
 
 
-def test_a_light_tail_is_extrapolated_no_lighter_than_exponential() -> None:
-    rng = np.random.default_rng(13)
-    peaks = rng.uniform(0.0, 1.0, 500)  # bounded at 1: a GPD of shape -1 fits best
-    assert fit_gpd(peaks[peaks > 0.8] - 0.8)[0] < 0
-    tail = fit_tail(peaks, 1.0)
-    assert tail.shape == 0.0
-    # beyond the highest peak seen, rare alarms remain possible: the rate falls, never to 0
-    assert 0.0 < tail.rate(1.2) < tail.rate(1.0) < tail.rate(0.9)
-    assert tail.level_for(0.5) > peaks.max()
-
-
 def test_poisson_upper_bound() -> None:
     assert poisson_upper(0, 0.05) == pytest.approx(-np.log(0.05), rel=1e-6)  # 3.0
     assert poisson_upper(5, 0.05) == pytest.approx(10.513, rel=1e-3)

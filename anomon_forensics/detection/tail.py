@@ -5,10 +5,8 @@ Pareto distribution (Pickands-Balkema-de Haan; used for streaming anomaly thresh
 Siffer et al., KDD 2017). Fitted by maximum likelihood, it extrapolates the rate of alarms at
 levels that a few minutes of nominal driving never reach.
 
-The tail is taken no lighter than exponential: a fitted negative shape would put a hard end
-point just past the highest peak a few minutes show, and call every level beyond it safe.
 The interval resamples whole drives: one drive's episodes come from one road, and its sharp
-bends give several at once.
+bends give several at once, so a tail that one drive holds is seen as the chance it is.
 """
 
 from __future__ import annotations
@@ -134,12 +132,14 @@ class TailFit:
         ratio = base_rate / per_hour
         if abs(self.shape) < 1e-9:
             return self.base + self.scale * math.log(ratio)
+        if self.shape < 0:  # a bounded tail: never above its end point
+            end = self.base - self.scale / self.shape
+            return min(end, self.base + self.scale / self.shape * (ratio**self.shape - 1.0))
         return self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
 
 
 def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
-    """Fit the tail of episode ``peaks (P,)`` observed over ``hours`` of driving: a GPD of
-    shape at least 0 (see the module)."""
+    """Fit the tail of episode ``peaks (P,)`` observed over ``hours`` of driving."""
     peaks = np.sort(np.asarray(peaks, dtype=np.float64))
     count = peaks.size
     take = min(count - 1, max(MIN_EXCEEDANCES, min(200, round(EXCEEDANCE_SHARE * count))))
@@ -151,8 +151,6 @@ def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
     if excess.size < MIN_EXCEEDANCES:
         return TailFit(peaks, hours, float(peaks.max()), 0, 0.0, 1.0)
     shape, scale = fit_gpd(excess)
-    if shape < 0:  # no lighter than exponential, whose likelihood's best scale is the mean
-        shape, scale = 0.0, float(excess.mean())
     return TailFit(peaks, hours, base, int(excess.size), shape, scale)
 
 
