@@ -20,6 +20,7 @@ from anomon_forensics.baselines.regressor import (
 )
 from anomon_forensics.cli import app
 from anomon_forensics.detection.calibrate import calibrate_monitor, stored_rule
+from anomon_forensics.detection.triggers import TriggerRule
 from anomon_forensics.evaluation.metrics import (
     alarm_onsets,
     event_outcome,
@@ -27,6 +28,7 @@ from anomon_forensics.evaluation.metrics import (
     roc_auc,
     roc_curve,
 )
+from anomon_forensics.evaluation.run import ChannelScores
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.data import load_frames
@@ -288,3 +290,15 @@ def test_evaluate_reads_an_engineers_labels(setup: dict[str, Path], tmp_path: Pa
     assert code == 2
     assert "fault 1 has fault_class 'gremlins'" in stderr
     assert len(stderr.strip().splitlines()) == 1
+
+
+def test_a_false_alarm_is_an_incident_not_a_rising_edge() -> None:
+    rule = TriggerRule("cusum", 1.0, level=2.0)
+    score = np.zeros(30)
+    score[5:9] = 2.0  # the statistic climbs to 4 ...
+    # ... falls under the level (3, 2, 1) and is over it again (2.5) before it ever rested
+    score[12] = 2.5
+    score[20] = 5.0  # a second alarm, after the statistic rested at 0
+    scores = ChannelScores.of(score, rule)
+    assert alarm_onsets(scores.trigger) == 3
+    assert scores.alarms == 2

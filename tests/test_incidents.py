@@ -7,7 +7,7 @@ import pytest
 
 from anomon_forensics.detection.channels import DeviationChannel, SensorChannel, SensorPart
 from anomon_forensics.detection.incidents import find_incidents
-from anomon_forensics.detection.triggers import TriggerRule
+from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 
 FRAMES = 40
 STAMPS = 1_000_000_000 + np.arange(FRAMES, dtype=np.int64) * 50_000_000  # 20 Hz
@@ -88,3 +88,21 @@ def test_the_sensor_channel_takes_part_like_any_other() -> None:
 def test_no_fired_frame_no_incident() -> None:
     assert find_incidents({"cfam": channel("cfam", np.zeros(FRAMES))}, STAMPS) == []
     assert find_incidents({}, STAMPS) == []
+
+
+def test_a_cusum_alarm_that_flickers_within_one_build_up_is_one_alarm() -> None:
+    rule = TriggerRule("cusum", 1.0, level=2.0)
+    score = np.zeros(FRAMES)
+    # Statistic: 1 2 3 4 3 2 4 3 2 from frame 5 (fired from 6), 1.2 at 14 (dropped), 2.7 at
+    # 15 (fired again), resting at 0 from 18; a second build-up fires at 26-29.
+    score[5:9] = 2.0
+    score[11] = 3.0
+    score[14] = 0.2
+    score[15] = 2.5
+    score[25:28] = 2.5
+    fired = rule.fires(score)
+    assert int(np.count_nonzero(np.diff(fired.astype(int)) == 1)) == 3  # three rising edges
+    runs = alarm_runs(fired, lambda alarm: rule.onset(score, alarm))
+    assert runs == [(5, int(np.flatnonzero(fired[:20])[-1])), (25, int(np.flatnonzero(fired)[-1]))]
+    incidents = find_incidents({"cfam": channel("cfam", score, rule)}, STAMPS)
+    assert [(i.start_index, i.end_index) for i in incidents] == runs

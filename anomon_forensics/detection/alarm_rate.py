@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .tail import TailFit, fit_tail, rate_interval
-from .triggers import TriggerRule, alarms, cusum, kth_largest
+from .triggers import TriggerRule, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -196,7 +196,7 @@ def _leave_one_out(
         if not any(np.isfinite(s).any() for s in rest) or not np.isfinite(left_out).any():
             continue
         (candidate,) = _fit(rest, rule, per_hour, floor, interval_ns, window, choice)
-        count += alarms(candidate.rule.fires(left_out))
+        count += len(candidate.rule.alarm_spans(left_out))
         frames += int(np.isfinite(left_out).sum())
     return count, frames * interval_ns / 6e10
 

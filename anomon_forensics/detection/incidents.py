@@ -12,6 +12,7 @@ import numpy.typing as npt
 from anomon_forensics.times import utc_iso
 
 from .channels import Channel
+from .triggers import alarm_runs
 
 
 @dataclass
@@ -54,12 +55,11 @@ def find_incidents(
     """Maximal runs of triggered frames, per channel, merged across channels where they
     overlap or touch. A run starts where the evidence behind its alarm began
     (``TriggerRule.onset``). ``stamp_ns (F,)``: the frames' stamps."""
-    intervals: list[tuple[int, int, str]] = []
-    for name, channel in channels.items():
-        fired = channel.trigger
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], fired.astype(np.int8), [0]])))
-        for start, stop in zip(edges[::2], edges[1::2], strict=True):
-            intervals.append((channel.onset(int(start)), int(stop) - 1, name))
+    intervals = [
+        (start, end, name)
+        for name, channel in channels.items()
+        for start, end in alarm_runs(channel.trigger, channel.onset)
+    ]
     intervals.sort()
     merged: list[list[Any]] = []
     for start, end, name in intervals:

@@ -19,6 +19,7 @@ Unscored frames (NaN) add no evidence: they count as a score of zero.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -125,6 +126,11 @@ class TriggerRule:
         first = max(0, alarm - self.n + 1)
         return first + int(np.argmax(self.anomalous(score[first : alarm + 1])))
 
+    def alarm_spans(self, score: FloatArray) -> list[tuple[int, int]]:
+        """The alarms it raises on ``score (F,)``, each from the start of its evidence to its
+        last fired frame (:func:`alarm_runs`)."""
+        return alarm_runs(self.fires(score), lambda alarm: self.onset(score, alarm))
+
     def at_interval(self, analysed_ns: int | None) -> TriggerRule:
         """The same rule for frames ``analysed_ns`` apart: the same span of time."""
         calibrated = self.interval_ns
@@ -173,3 +179,19 @@ class TriggerRule:
 def alarms(fired: BoolArray) -> int:
     """How many separate alarms: rising edges of the trigger."""
     return int(np.count_nonzero(np.diff(np.concatenate([[0], fired.astype(np.int8)])) == 1))
+
+
+def alarm_runs(fired: npt.NDArray[np.bool_], onset: Callable[[int], int]) -> list[tuple[int, int]]:
+    """One channel's alarms as ``(first, last)`` frame indices: each maximal run of ``fired
+    (F,)`` reaching back to where the evidence behind it began (``onset`` of the run's first
+    frame), runs that then overlap or touch merged. A trigger that drops for a few frames
+    within one build-up of evidence is one alarm, as it is one incident in the report."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], fired.astype(np.int8), [0]])))
+    runs: list[tuple[int, int]] = []
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        first = min(onset(int(start)), int(start))
+        if runs and first <= runs[-1][1] + 1:
+            runs[-1] = (runs[-1][0], int(stop) - 1)
+        else:
+            runs.append((first, int(stop) - 1))
+    return runs

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from anomon_forensics.analysis import Analysis, AnalyzeOptions
 from anomon_forensics.detection.channels import Channel, paper_rule_channels
-from anomon_forensics.detection.triggers import TriggerRule
+from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 from anomon_forensics.errors import UsageError
 from anomon_forensics.monitors import Baseline, trigger
 from anomon_forensics.pipeline import analyze_drive
@@ -33,19 +33,24 @@ KOFN_SUFFIX = " (k-of-n)"
 @dataclass
 class ChannelScores:
     """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
-    frames are over its threshold and when it is triggered, both ``(F,)``."""
+    frames are over its threshold and when it is triggered, both ``(F,)``, and how many
+    alarms it raised (its incidents, ``detection.incidents.alarm_runs``)."""
 
     deviation: npt.NDArray[np.float64]
     anomalous: npt.NDArray[np.bool_]
     trigger: npt.NDArray[np.bool_]
+    alarms: int
 
     @classmethod
     def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> ChannelScores:
-        return cls(deviation, rule.anomalous(deviation), rule.fires(deviation))
+        alarms = len(rule.alarm_spans(deviation))
+        return cls(deviation, rule.anomalous(deviation), rule.fires(deviation), alarms)
 
     @classmethod
     def of_channel(cls, channel: Channel) -> ChannelScores:
-        return cls(channel.deviation, channel.anomalous, channel.trigger)
+        fired = channel.trigger
+        runs = alarm_runs(fired, channel.onset)
+        return cls(channel.deviation, channel.anomalous, fired, len(runs))
 
 
 @dataclass

@@ -26,7 +26,7 @@ from anomon_forensics.folders import writing_folder
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
 from .labels import CLASS_CHANNEL
-from .metrics import alarm_onsets, event_outcome, hit_rate, roc_auc, roc_curve
+from .metrics import event_outcome, hit_rate, roc_auc, roc_curve
 from .run import KOFN_SUFFIX, EvaluationSet
 
 GRACE_S = 0.5
@@ -143,7 +143,7 @@ def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
         scored = [s.deviation[np.isfinite(s.deviation)] for s in scores]
         frames = int(sum(v.size for v in scored))
         over = sum(int(s.anomalous.sum()) for s in scores)
-        alarms = sum(alarm_onsets(s.trigger) for s in scores)
+        alarms = sum(s.alarms for s in scores)
         rows.append(
             NominalRow(
                 monitor=monitor,

@@ -22,7 +22,7 @@ from anomon_forensics import __version__
 from anomon_forensics.analysis import Analysis
 from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
 from anomon_forensics.detection.channels import SensorChannel, expected_false_alarms
-from anomon_forensics.detection.triggers import alarms
+from anomon_forensics.detection.triggers import alarm_runs
 from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
 
@@ -92,7 +92,7 @@ def build_summary(
             "frames_scored": int(channel.scored.sum()),
             "anomalous_frames": int(channel.anomalous.sum()),
             "triggered_frames": int(fired.sum()),
-            "alarms": alarms(fired),
+            "alarms": len(alarm_runs(fired, channel.onset)),  # as the incidents count them
             "threshold": float(channel.threshold),
             "trigger": [r.as_dict() for r in rules],
             "trigger_text": "; ".join(r.describe() for r in rules),
