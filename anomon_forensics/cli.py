@@ -384,6 +384,14 @@ def train_cfam_command(
     patience: Patience = 2,
     min_epochs: MinEpochs = 3,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
+    steering_balance: Annotated[
+        float,
+        typer.Option(
+            "--steering-balance",
+            help="Draw frames with weight count(command's bin)^-B, so sharp bends are seen "
+            "more often; 0 (the default) draws every frame once per epoch.",
+        ),
+    ] = 0.0,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -406,6 +414,7 @@ def train_cfam_command(
             patience=patience,
             min_epochs=min_epochs,
             grid_size=grid_size,
+            balance=steering_balance,
         )
         try:
             payload = train_cfam(

@@ -368,3 +368,15 @@ def test_train_commands_refuse_bad_input(tmp_path: Path, corpus: Path) -> None:
         assert result.exit_code == 2
         assert "no camera topic" in result.stderr
         assert not (tmp_path / "m.pt").exists()
+
+
+def test_train_cfam_refuses_a_negative_steering_balance(tmp_path: Path) -> None:
+    log = tmp_path / "drive.mcap"
+    log.write_bytes(b"")  # refused before any log is read
+    out = tmp_path / "m.pt"
+    result = runner.invoke(
+        app, ["train", "cfam", str(log), "--out", str(out), "--steering-balance", "-1"]
+    )
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "error: --steering-balance must be 0 or more"
+    assert not out.exists()

@@ -33,6 +33,7 @@ from .data import FrameSet, load_frames
 from .distributed import join_process_group
 from .loop import SingleStage, TrainOptions, finish, run_epochs
 from .progress import TrainingProgress
+from .sampling import balanced_order
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,10 @@ class CfamTrainOptions(TrainOptions):
     augment: bool = True
     #: Weight of the contrastive term on uniformly drawn commands (0 turns it off).
     contrastive: float = 1.0
+    #: 0 draws each frame once per epoch; above, frames are drawn with weight
+    #: ``count(command's bin)^-balance`` (``sampling.py``; off: it raised false alarms on
+    #: unseen drives, ``bench/steering_balance.py``).
+    balance: float = 0.0
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -161,7 +166,12 @@ class CfamTrainer(SingleStage):
     def run_epoch(self, progress: TrainingProgress) -> dict[str, float]:
         self.discriminator.train()
         self.generator.train()
-        order = np.random.default_rng(self.options.seed + self.epoch).permutation(self.train_index)
+        order = balanced_order(
+            self.train_index,
+            self.frames.steering[self.train_index],
+            np.random.default_rng(self.options.seed + self.epoch),
+            self.options.balance,
+        )
         size = self.options.batch_size
         totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
         batches = 0
@@ -271,6 +281,8 @@ def train_cfam(
         raise UsageError("--epochs must be at least 1")
     if options.grid_size < 2:
         raise UsageError("the steering grid needs at least 2 candidates")
+    if not options.balance >= 0:
+        raise UsageError("--steering-balance must be 0 or more")
     config = CfamConfig.preset(options.preset)
     size = (config.image_size, config.image_size)
     check_model_output(out)

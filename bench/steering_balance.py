@@ -1,0 +1,120 @@
+"""CFAM trained with and without steering-balanced draws, per vehicle, on unseen drives.
+
+    python bench/steering_balance.py [--variants sedan compact shuttle] [--balance 0 0.5]
+
+For each variant of ``bench/generalisation.py`` (its drives, simulated there if missing, under
+``bench/_data/generalisation/<variant>/``) and each ``--steering-balance`` value and training seed
+(``--seeds``), with every other option at its default:
+
+1. ``train cfam`` on the five training drives (timed; kept under ``cfam_balance<B>_seed<S>/``);
+2. ``calibrate`` on the four calibration drives;
+3. ``evaluate`` with CFAM alone on the unseen nominal drives and every controller and sensor
+   fault drive (kept too: a rerun prints the kept figures unless ``--again``).
+
+Prints per variant, setting and seed: training minutes, epochs run, the held-back median
+deviation of the kept epoch, CFAM's false alarms on the unseen nominal driving (count and per
+hour) and its sensor part's, and on the two controller faults its recall, median latency,
+frame AUROC and hits at 1 % FPR. The unseen
+drives are never used to choose anything: they are only counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+from generalisation import DATA, _n, commit, drives, run  # noqa: E402
+
+CONTROLLER = ("late-right", "early-left")
+#: Unseen nominal minutes per variant, as ``bench/generalisation.py`` was run with.
+NOMINAL_MINUTES = {"sedan": 32.0}
+
+
+def figures(vehicle: str, balance: str, seed: str, again: bool) -> dict[str, Any]:
+    folder = DATA / vehicle
+    sets = drives(folder, vehicle, NOMINAL_MINUTES.get(vehicle, 16.0), 2)
+    models = folder / f"cfam_balance{balance}_seed{seed}"
+    models.mkdir(exist_ok=True)
+    model = models / "cfam.pt"
+    timing = models / "train_seconds.json"
+    if not model.is_file():
+        started = time.perf_counter()
+        trained = ("--out", str(model), "--steering-balance", balance, "--seed", seed)
+        run("train", "cfam", *map(str, sets["cfam"]), *trained)
+        timing.write_text(json.dumps(time.perf_counter() - started))
+    out = models / "evaluation"
+    if again or not (out / "evaluation.json").is_file():
+        run("calibrate", str(model), *map(str, sets["calibration"]), "--out", str(model))
+        evaluated = [
+            p
+            for p in sets["evaluation"]
+            if p.name.startswith(("nominal", *CONTROLLER, "frozen", "blackout", "noise"))
+        ]
+        run("evaluate", *map(str, evaluated), "--out", str(out), "--cfam", str(model))
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    nominal = next(r for r in evaluation["nominal"] if r["monitor"] == "cfam")
+    sensor = next(r for r in evaluation["nominal"] if r["monitor"] == "sensor")
+    faults = {
+        r["scenario"]: r
+        for r in evaluation["detection"]
+        if r["monitor"] == "cfam" and r["scenario"] in CONTROLLER
+    }
+    record = torch.load(model, weights_only=True)
+    history = record["provenance"]["history"]
+    best = record["provenance"].get("best_epoch", len(history))
+    return {
+        "train_minutes": json.loads(timing.read_text()) / 60 if timing.is_file() else None,
+        "epochs": len(history),
+        "held_back_median": history[best - 1]["val_median_deviation"],
+        "hours": nominal["hours"],
+        "false_alarms": nominal["false_alarms"],
+        "per_hour": nominal["false_alarms_per_hour"],
+        "sensor_alarms": sensor["false_alarms"],
+        "faults": faults,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=["sedan", "compact", "shuttle"])
+    parser.add_argument("--balance", nargs="+", default=["0", "0.5"])
+    parser.add_argument("--seeds", nargs="+", default=["0"], help="training seeds")
+    parser.add_argument(
+        "--again", action="store_true", help="calibrate and evaluate kept models again"
+    )
+    args = parser.parse_args()
+    print(f"code {commit()}")
+    print(
+        "| vehicle | balance | seed | train (min) | epochs | held-back median | unseen (h) "
+        "| CFAM false alarms (per hour) | sensor part's | late-right: found, latency (s), "
+        "AUROC, hits at 1 % FPR | early-left: the same |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for vehicle in args.variants:
+        for balance, seed in [(b, s) for b in args.balance for s in args.seeds]:
+            f = figures(vehicle, balance, seed, args.again)
+            faults = [
+                f"{r.get('detected', '-')}/{r.get('windows', '-')}, "
+                f"{_n(r.get('median_latency_s'))}, {_n(r.get('frame_auroc'), 3)}, "
+                f"{_n(r.get('hit_rate_at_1pct_fpr'))}"
+                for r in (f["faults"].get(scenario, {}) for scenario in CONTROLLER)
+            ]
+            print(
+                f"| {vehicle} | {balance} | {seed} | {_n(f['train_minutes'], 1)} "
+                f"| {f['epochs']} | {f['held_back_median']:.4f} | {f['hours']:.2f} "
+                f"| {f['false_alarms']} ({_n(f['per_hour'], 1)}) "
+                f"| {f['sensor_alarms']} | {faults[0]} | {faults[1]} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
