@@ -37,9 +37,10 @@ import numpy.typing as npt
 
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
-from anomon_forensics.detection.triggers import TriggerRule
+from anomon_forensics.detection.channels import SensorChannel, SensorPart
+from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 from anomon_forensics.evaluation.labels import read_truth
-from anomon_forensics.evaluation.metrics import alarm_onsets, event_outcome
+from anomon_forensics.evaluation.metrics import event_outcome
 from anomon_forensics.evaluation.table import GRACE_S
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.monitors import from_record
@@ -169,8 +170,10 @@ def scored(
 
 
 def _outcomes(
-    drives: list[Drive], fires: list[npt.NDArray[np.bool_]], fault_class: str
+    drives: list[Drive], fires: list[npt.NDArray[np.bool_]], counts: list[int], fault_class: str
 ) -> dict[str, Any]:
+    """Recall and median latency on ``fault_class`` from each drive's ``fires (F,)``, and the
+    false alarms of the nominal drives: ``counts``, each drive's alarms as incidents."""
     grace = int(GRACE_S * 1e9)
     hits, latencies, windows = 0, [], 0
     missed: dict[str, int] = {}
@@ -188,9 +191,8 @@ def _outcomes(
             else:
                 kind = str(fault.get("kind", "?"))
                 missed[kind] = missed.get(kind, 0) + 1
-    nominal = [f for d, f in zip(drives, fires, strict=True) if not d.faults]
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
-    alarms = sum(alarm_onsets(f) for f in nominal)
+    alarms = sum(c for d, c in zip(drives, counts, strict=True) if not d.faults)
     return {
         "detected": f"{hits}/{windows}",
         "missed": missed,
@@ -210,7 +212,7 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
     from anomon_forensics.detection.sensor import SensorNorm
 
     rows = []
-    sensor_fires: list[list[npt.NDArray[np.bool_]]] = []
+    sensor_parts: list[list[SensorPart]] = []  # per monitor, per unseen drive
     sensor_predicted = 0.0
     for name, part in monitors.items():
         record, drives = part["record"], part["calibration"]
@@ -233,14 +235,15 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
             else:
                 norm = SensorNorm.from_dict(detection["sensor"]["norm"])
                 scores = [norm.score(d.curves, d.lag, d.detail) for d in evaluated]
-            fires = [
-                rule.at_interval(d.interval_ns).fires(s)
-                for d, s in zip(evaluated, scores, strict=True)
-            ]
+            rules = [rule.at_interval(d.interval_ns) for d in evaluated]
+            fires = [r.fires(s) for r, s in zip(rules, scores, strict=True)]
+            counts = [len(r.alarm_spans(s)) for r, s in zip(rules, scores, strict=True)]
             label = name if channel == "deviation" else f"{name}-sensor"
             estimate = stored["false_alarms"]
             if channel == "sensor":
-                sensor_fires.append(fires)
+                sensor_parts.append(
+                    [SensorPart(name, sc, r) for sc, r in zip(scores, rules, strict=True)]
+                )
                 sensor_predicted += estimate["per_hour"]
             rows.append(
                 {
@@ -253,13 +256,18 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
                     "supported": estimate["supported"],
                     "note": estimate["note"],
                     **_outcomes(
-                        evaluated, fires, OWN_CLASS[name if channel == "deviation" else "sensor"]
+                        evaluated,
+                        fires,
+                        counts,
+                        OWN_CLASS[name if channel == "deviation" else "sensor"],
                     ),
                 }
             )
-    if sensor_fires:  # the channel alarms when any monitor's part does, as in ``analyze``
+    if sensor_parts:  # the channel alarms when any monitor's part does, as in ``analyze``
         drives = next(iter(unseen.values()))
-        either = [np.logical_or.reduce(parts) for parts in zip(*sensor_fires, strict=True)]
+        joined = [SensorChannel(list(parts)) for parts in zip(*sensor_parts, strict=True)]
+        either = [c.trigger for c in joined]
+        either_counts = [len(alarm_runs(c.trigger, c.onset)) for c in joined]
         rows.append(
             {
                 "vehicle": vehicle,
@@ -270,7 +278,7 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
                 "interval": [float("nan"), float("nan")],
                 "supported": all(r["supported"] for r in rows if r["channel"].endswith("-sensor")),
                 "note": "",
-                **_outcomes(drives, either, "sensor"),
+                **_outcomes(drives, either, either_counts, "sensor"),
             }
         )
     return rows
