@@ -38,9 +38,10 @@ import numpy.typing as npt
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
 from anomon_forensics.detection.channels import SensorChannel, SensorPart
-from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
+from anomon_forensics.detection.triggers import TriggerRule
 from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.evaluation.metrics import event_outcome
+from anomon_forensics.evaluation.run import ChannelScores
 from anomon_forensics.evaluation.table import GRACE_S
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.monitors import from_record
@@ -170,20 +171,24 @@ def scored(
 
 
 def _outcomes(
-    drives: list[Drive], fires: list[npt.NDArray[np.bool_]], counts: list[int], fault_class: str
+    drives: list[Drive], channels: list[ChannelScores], fault_class: str
 ) -> dict[str, Any]:
-    """Recall and median latency on ``fault_class`` from each drive's ``fires (F,)``, and the
-    false alarms of the nominal drives: ``counts``, each drive's alarms as incidents."""
+    """Recall and median latency on ``fault_class`` from each drive's channel trigger, and the
+    false alarms (incidents) of the nominal drives, as ``evaluate`` counts them."""
     grace = int(GRACE_S * 1e9)
     hits, latencies, windows = 0, [], 0
     missed: dict[str, int] = {}
-    for drive, fired in zip(drives, fires, strict=True):
+    for drive, scores in zip(drives, channels, strict=True):
         for fault in drive.faults:
             if fault.get("fault_class") != fault_class:
                 continue
             windows += 1
             outcome = event_outcome(
-                fired, drive.stamp_ns, int(fault["start_ns"]), int(fault["end_ns"]), grace
+                scores.trigger,
+                drive.stamp_ns,
+                int(fault["start_ns"]),
+                int(fault["end_ns"]),
+                grace,
             )
             if outcome.detected:
                 hits += 1
@@ -192,7 +197,7 @@ def _outcomes(
                 kind = str(fault.get("kind", "?"))
                 missed[kind] = missed.get(kind, 0) + 1
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
-    alarms = sum(c for d, c in zip(drives, counts, strict=True) if not d.faults)
+    alarms = sum(c.alarms for d, c in zip(drives, channels, strict=True) if not d.faults)
     return {
         "detected": f"{hits}/{windows}",
         "missed": missed,
@@ -236,8 +241,7 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
                 norm = SensorNorm.from_dict(detection["sensor"]["norm"])
                 scores = [norm.score(d.curves, d.lag, d.detail) for d in evaluated]
             rules = [rule.at_interval(d.interval_ns) for d in evaluated]
-            fires = [r.fires(s) for r, s in zip(rules, scores, strict=True)]
-            counts = [len(r.alarm_spans(s)) for r, s in zip(rules, scores, strict=True)]
+            channels = [ChannelScores.of(s, r) for s, r in zip(scores, rules, strict=True)]
             label = name if channel == "deviation" else f"{name}-sensor"
             estimate = stored["false_alarms"]
             if channel == "sensor":
@@ -256,18 +260,16 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
                     "supported": estimate["supported"],
                     "note": estimate["note"],
                     **_outcomes(
-                        evaluated,
-                        fires,
-                        counts,
-                        OWN_CLASS[name if channel == "deviation" else "sensor"],
+                        evaluated, channels, OWN_CLASS[name if channel == "deviation" else "sensor"]
                     ),
                 }
             )
     if sensor_parts:  # the channel alarms when any monitor's part does, as in ``analyze``
         drives = next(iter(unseen.values()))
-        joined = [SensorChannel(list(parts)) for parts in zip(*sensor_parts, strict=True)]
-        either = [c.trigger for c in joined]
-        either_counts = [len(alarm_runs(c.trigger, c.onset)) for c in joined]
+        either = [
+            ChannelScores.of_channel(SensorChannel(list(parts)))
+            for parts in zip(*sensor_parts, strict=True)
+        ]
         rows.append(
             {
                 "vehicle": vehicle,
@@ -278,7 +280,7 @@ def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[s
                 "interval": [float("nan"), float("nan")],
                 "supported": all(r["supported"] for r in rows if r["channel"].endswith("-sensor")),
                 "note": "",
-                **_outcomes(drives, either, either_counts, "sensor"),
+                **_outcomes(drives, either, "sensor"),
             }
         )
     return rows

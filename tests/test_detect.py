@@ -15,12 +15,12 @@ from anomon_forensics.detection.sensor import (
 from anomon_forensics.detection.tail import fit_gpd, fit_tail, poisson_upper, rate_interval
 from anomon_forensics.detection.triggers import (
     TriggerRule,
-    alarms,
     cusum,
     cusum_naive,
     k_of_n,
     kth_largest,
 )
+from anomon_forensics.evaluation.metrics import alarm_onsets
 from anomon_forensics.scoring.images import image_detail
 
 INTERVAL_NS = 50_000_000  # 20 Hz
@@ -174,7 +174,7 @@ def test_calibrated_rate_holds_on_unseen_nominal_driving(rule: str) -> None:
     calibration = [nominal(rng, 12_000) for _ in range(6)]  # one hour, in six drives
     result = calibrate_channel(calibration, INTERVAL_NS, 2.0, rule=rule)
     unseen = [nominal(rng, 72_000) for _ in range(4)]  # four hours
-    measured = sum(alarms(result.rule.fires(d)) for d in unseen) / 4
+    measured = sum(alarm_onsets(result.rule.fires(d)) for d in unseen) / 4
     assert result.estimate.per_hour == pytest.approx(2.0, rel=0.05)
     assert result.estimate.low <= 2.0 <= result.estimate.high
     assert 0.5 <= measured <= 6.0  # within a factor of 3 of the target, on unseen drives

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -129,7 +130,7 @@ class TriggerRule:
     def alarm_spans(self, score: FloatArray) -> list[tuple[int, int]]:
         """The alarms it raises on ``score (F,)``, each from the start of its evidence to its
         last fired frame (:func:`alarm_runs`)."""
-        return alarm_runs(self.fires(score), lambda alarm: self.onset(score, alarm))
+        return alarm_runs(self.fires(score), partial(self.onset, score))
 
     def at_interval(self, analysed_ns: int | None) -> TriggerRule:
         """The same rule for frames ``analysed_ns`` apart: the same span of time."""
@@ -176,12 +177,7 @@ class TriggerRule:
         )
 
 
-def alarms(fired: BoolArray) -> int:
-    """How many separate alarms: rising edges of the trigger."""
-    return int(np.count_nonzero(np.diff(np.concatenate([[0], fired.astype(np.int8)])) == 1))
-
-
-def alarm_runs(fired: npt.NDArray[np.bool_], onset: Callable[[int], int]) -> list[tuple[int, int]]:
+def alarm_runs(fired: BoolArray, onset: Callable[[int], int]) -> list[tuple[int, int]]:
     """One channel's alarms as ``(first, last)`` frame indices: each maximal run of ``fired
     (F,)`` reaching back to where the evidence behind it began (``onset`` of the run's first
     frame), runs that then overlap or touch merged. A trigger that drops for a few frames

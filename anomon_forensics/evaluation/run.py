@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ KOFN_SUFFIX = " (k-of-n)"
 class ChannelScores:
     """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
     frames are over its threshold and when it is triggered, both ``(F,)``, and how many
-    alarms it raised (its incidents, ``detection.incidents.alarm_runs``)."""
+    alarms it raised (its incidents, ``detection.triggers.alarm_runs``)."""
 
     deviation: npt.NDArray[np.float64]
     anomalous: npt.NDArray[np.bool_]
@@ -43,8 +44,9 @@ class ChannelScores:
 
     @classmethod
     def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> ChannelScores:
-        alarms = len(rule.alarm_spans(deviation))
-        return cls(deviation, rule.anomalous(deviation), rule.fires(deviation), alarms)
+        fired = rule.fires(deviation)
+        runs = alarm_runs(fired, partial(rule.onset, deviation))
+        return cls(deviation, rule.anomalous(deviation), fired, len(runs))
 
     @classmethod
     def of_channel(cls, channel: Channel) -> ChannelScores:
