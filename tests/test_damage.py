@@ -191,7 +191,7 @@ def _mutations(data: bytes, seed: int) -> list[bytes]:
 
 
 # A handful of mutated logs in the suite; bench/fuzz.py runs 300 (by default).
-@settings(max_examples=5, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck))
 @given(seed=st.integers(0, 2**32 - 1), fmt=st.sampled_from(["mcap", "ros1"]))
 def test_fuzzed_logs_give_a_result_or_one_line_never_a_traceback(
     drives: dict[str, Path],

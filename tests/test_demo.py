@@ -20,7 +20,7 @@ def test_demo_writes_reports_with_the_shipped_monitors(
         demo,
         "DRIVES",
         (
-            ("incident.mcap", "late-right+actuator-stuck", 40.0, 5),
+            ("incident.mcap", "late-right+actuator-stuck", 30.0, 5),  # faults at 7.6 and 22.3 s
             ("nominal.mcap", "nominal", 8.0, 200),
         ),
     )

@@ -30,9 +30,10 @@ def analyze(log: Path, out: Path) -> dict:  # type: ignore[type-arg]
 
 def test_a_late_turn_is_caught_and_a_nominal_drive_passes(tmp_path: Path) -> None:
     faulty = tmp_path / "late-right.mcap"
-    truth = simulate(faulty, SimConfig(scenario="late-right", seconds=40, seed=5))
+    # 20 s hold the fault (13.5-15.5 s into the drive) and the seconds after it.
+    truth = simulate(faulty, SimConfig(scenario="late-right", seconds=20, seed=5))
     nominal = tmp_path / "nominal.mcap"
-    simulate(nominal, SimConfig(seconds=30, seed=200))
+    simulate(nominal, SimConfig(seconds=15, seed=200))
 
     (fault,) = truth["fault_intervals"]
     summary = analyze(faulty, tmp_path / "faulty-report")
@@ -48,5 +49,5 @@ def test_a_late_turn_is_caught_and_a_nominal_drive_passes(tmp_path: Path) -> Non
 
     summary = analyze(nominal, tmp_path / "nominal-report")
     assert summary["verdict"] == "pass", summary["incidents"]
-    assert summary["monitors"]["cfam"]["frames_scored"] > 500
-    assert summary["monitors"]["sfam"]["frames_scored"] > 500
+    assert summary["monitors"]["cfam"]["frames_scored"] > 250
+    assert summary["monitors"]["sfam"]["frames_scored"] > 250
