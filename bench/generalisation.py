@@ -1,6 +1,7 @@
 """Detection on vehicles the tool was not tuned on: train, calibrate and evaluate per variant.
 
     python bench/generalisation.py [--variants compact shuttle van sedan] [--nominal-minutes 16]
+                                   [--collect-only]
 
 For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 ``bench/_data/generalisation/<variant>/``, with the command line at its defaults throughout:
@@ -19,6 +20,8 @@ For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 
 Writes the table to ``bench/results.md`` (its "Generalisation" section) and every figure to
 ``bench/results/generalisation.json``, after each variant so a partial run keeps its results.
+``--collect-only`` trains and evaluates nothing: it reads the figures again from the models
+and evaluation folders the last runs left (after a change to what the table shows).
 """
 
 from __future__ import annotations
@@ -131,7 +134,16 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         *("--cfam", str(models / "cfam.pt"), "--sfam", str(models / "sfam.pt")),
         *("--regressor", str(models / "regressor.pt"), "--motion", str(models / "motion.pt")),
     )
-    evaluation = json.loads((out / "evaluation.json").read_text())
+    return collect(vehicle, measured_at)
+
+
+def collect(vehicle: str, measured_at: str) -> dict[str, Any]:
+    """One variant's figures, from what its last run left: the models, their training times
+    and the evaluation folder."""
+    folder = DATA / vehicle
+    models = folder / "models"
+    seconds = json.loads((models / "train_seconds.json").read_text())
+    evaluation = json.loads((folder / "evaluation" / "evaluation.json").read_text())
     nominal = {row["monitor"]: row for row in evaluation["nominal"]}
     hours = nominal["cfam"]["hours"]
     alarms = sum(nominal[c]["false_alarms"] for c in CHANNELS if c in nominal)
@@ -173,6 +185,12 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         "per_channel_false_alarms": {
             c: nominal[c]["false_alarms"] for c in CHANNELS if c in nominal
         },
+        # The same scores under the paper's k-of-n rule, as calibrated beside CUSUM.
+        "per_channel_false_alarms_kofn": {
+            c: nominal[f"{c} (k-of-n)"]["false_alarms"]
+            for c in CHANNELS
+            if f"{c} (k-of-n)" in nominal
+        },
         "classes": classes,
     }
 
@@ -189,26 +207,35 @@ def _n(value: Any, digits: int = 2) -> str:
     return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
-def markdown(figures: list[dict[str, Any]], command: str) -> str:
+def markdown(figures: list[dict[str, Any]]) -> str:
     lines = [
         "## Generalisation",
         "",
-        f"Reproduce with `{command}`. Every variant trained, calibrated and evaluated with the "
-        "command line at its defaults, on drives of that variant only; the unseen drives are "
-        "never used for tuning.",
+        "Reproduce with `python bench/generalisation.py --variants VEHICLE` (the sedan with "
+        "`--nominal-minutes 32`; `--collect-only` rewrites the table from what the runs left). "
+        "Every variant trained, calibrated and evaluated with the command line at its "
+        "defaults, on drives of that variant only; the unseen drives are never used for "
+        "tuning. False alarms are counted as incidents; the k-of-n column counts them on the "
+        "same scores under the paper's rule, as calibrated beside CUSUM.",
         "",
         "| vehicle | code | train CFAM + SFAM (min) | unseen nominal (h) "
-        "| false alarms (all channels) | per hour | predicted per hour |",
-        "|---|---|---|---|---|---|---|",
+        "| false alarms (all channels) | per hour | predicted per hour | k-of-n false alarms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for f in figures:
         train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
         per_channel = ", ".join(f"{k} {v}" for k, v in f["per_channel_false_alarms"].items())
+        kofn = f.get("per_channel_false_alarms_kofn")
+        kofn_text = (
+            f"{sum(kofn.values())} ({', '.join(f'{k} {v}' for k, v in kofn.items())})"
+            if kofn
+            else "-"
+        )
         lines.append(
             f"| {f['vehicle']} | {f.get('commit', 'before 67f8997')} | {train:.1f} "
             f"| {f['unseen_nominal_hours']:.2f} "
             f"| {f['false_alarms']} ({per_channel}) | {_n(f['false_alarms_per_hour'], 1)} "
-            f"| {_n(f['predicted_per_hour'], 1)} |"
+            f"| {_n(f['predicted_per_hour'], 1)} | {kofn_text} |"
         )
     lines += [
         "",
@@ -228,7 +255,7 @@ def markdown(figures: list[dict[str, Any]], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(figures: list[dict[str, Any]], command: str) -> None:
+def write(figures: list[dict[str, Any]]) -> None:
     """Merge this run's variants into the stored figures (a rerun of one variant keeps the
     others') and write both files."""
     FIGURES.parent.mkdir(parents=True, exist_ok=True)
@@ -238,7 +265,7 @@ def write(figures: list[dict[str, Any]], command: str) -> None:
     FIGURES.write_text(json.dumps(figures, indent=2) + "\n")
     text = RESULTS.read_text() if RESULTS.is_file() else "# Results\n"
     head = text.split("## Generalisation", 1)[0].rstrip() + "\n\n"
-    RESULTS.write_text(head + markdown(figures, command))
+    RESULTS.write_text(head + markdown(figures))
 
 
 def main() -> None:
@@ -246,13 +273,22 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=["compact", "shuttle", "van", "sedan"])
     parser.add_argument("--nominal-minutes", type=float, default=16.0)
     parser.add_argument("--fault-seeds", type=int, default=2)
+    parser.add_argument(
+        "--collect-only",
+        action="store_true",
+        help="Rewrite the figures and table from the models and evaluations already there.",
+    )
     args = parser.parse_args()
-    command = "python bench/generalisation.py " + " ".join(sys.argv[1:])
+    if args.collect_only:
+        kept = json.loads(FIGURES.read_text()) if FIGURES.is_file() else []
+        measured = {f["vehicle"]: f.get("commit", "unknown") for f in kept}
+        write([collect(v, measured.get(v, commit())) for v in args.variants])
+        return
     figures = []
     for vehicle in args.variants:
         started = time.perf_counter()
         figures.append(variant_figures(vehicle, args))
-        write(figures, command.strip())
+        write(figures)
         print(
             f"{vehicle}: done in {(time.perf_counter() - started) / 60:.0f} min; "
             f"{json.dumps(figures[-1])}",
