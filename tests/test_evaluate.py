@@ -28,7 +28,8 @@ from anomon_forensics.evaluation.metrics import (
     roc_auc,
     roc_curve,
 )
-from anomon_forensics.evaluation.run import ChannelScores
+from anomon_forensics.evaluation.run import ChannelScores, EvaluationSet, ScoredDrive
+from anomon_forensics.evaluation.table import FalseAlarmRow, false_alarm_rows
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.data import load_frames
@@ -155,6 +156,7 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
         "detection.csv",
         "evaluation.json",
         "evaluation.md",
+        "false_alarms.csv",
         "nominal.csv",
         "roc.png",
     ]
@@ -198,6 +200,17 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
     assert [n["monitor"] for n in record["nominal"]] == monitors
     assert record["nominal"][0]["drives"] == 1
     assert record["nominal"][0]["hours"] == pytest.approx(24 / 3600, rel=0.01)
+    # Every false alarm is listed where it happened, as many as the nominal table counts.
+    with (out / "false_alarms.csv").open() as stream:
+        listed = list(csv.DictReader(stream))
+    assert len(listed) == len(record["false_alarms"])
+    for n in record["nominal"]:
+        mine = [r for r in listed if r["monitor"] == n["monitor"]]
+        assert len(mine) == n["false_alarms"]
+        assert all(r["drive"] == str(setup["nominal"]) for r in mine)
+        assert all(
+            0 <= float(r["start_s"]) <= float(r["fired_s"]) <= float(r["end_s"]) for r in mine
+        )
     assert "| CFAM | late-right | controller | yes |" in stdout
     assert stdout == (out / "evaluation.md").read_text().split("drives.\n\n", 1)[1]
 
@@ -302,3 +315,23 @@ def test_a_false_alarm_is_an_incident_not_a_rising_edge() -> None:
     scores = ChannelScores.of(score, rule)
     assert alarm_onsets(scores.trigger) == 3
     assert scores.alarms == 2
+
+
+def test_false_alarms_are_listed_where_their_evidence_began_and_the_trigger_fired() -> None:
+    rule = TriggerRule("cusum", 1.0, level=2.0)
+    score = np.zeros(30)
+    score[5:9] = 2.0  # evidence from frame 5; the statistic passes 2 at frame 6
+    score[12] = 2.5  # over the level again before it rested: the same alarm, to frame 12
+    score[20] = 5.0  # a second alarm at frame 20, over the level until 22 (4, 3, 2)
+    stamp_ns = np.arange(30, dtype=np.int64) * 100_000_000 + 7 * 10**9  # 10 Hz
+    nominal = ScoredDrive(
+        Path("n.mcap"), "nominal", [], stamp_ns, {"cfam": ChannelScores.of(score, rule)}
+    )
+    faulty = ScoredDrive(
+        Path("f.mcap"), "late-right", [], stamp_ns, {"cfam": ChannelScores.of(score, rule)}
+    )
+    rows = false_alarm_rows(EvaluationSet([nominal, faulty], ["cfam"]))
+    assert rows == [
+        FalseAlarmRow("cfam", "n.mcap", 0.5, 0.6, 1.2, 2.5),
+        FalseAlarmRow("cfam", "n.mcap", 2.0, 2.0, 2.2, 5.0),
+    ]

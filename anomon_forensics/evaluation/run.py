@@ -34,25 +34,34 @@ KOFN_SUFFIX = " (k-of-n)"
 @dataclass
 class ChannelScores:
     """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
-    frames are over its threshold and when it is triggered, both ``(F,)``, and how many
-    alarms it raised (its incidents, ``detection.triggers.alarm_runs``)."""
+    frames are over its threshold and when it is triggered, both ``(F,)``, and the alarms it
+    raised as ``(first, last)`` frame indices (its incidents, ``detection.triggers.alarm_runs``)."""
 
     deviation: npt.NDArray[np.float64]
     anomalous: npt.NDArray[np.bool_]
     trigger: npt.NDArray[np.bool_]
-    alarms: int
+    runs: list[tuple[int, int]]
+
+    @property
+    def alarms(self) -> int:
+        return len(self.runs)
+
+    def fired_at(self, run: tuple[int, int]) -> int:
+        """The first triggered frame of one of the alarms (``run`` reaches back to its evidence)."""
+        first, last = run
+        return first + int(np.argmax(self.trigger[first : last + 1]))
 
     @classmethod
     def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> ChannelScores:
         fired = rule.fires(deviation)
         runs = alarm_runs(fired, partial(rule.onset, deviation))
-        return cls(deviation, rule.anomalous(deviation), fired, len(runs))
+        return cls(deviation, rule.anomalous(deviation), fired, runs)
 
     @classmethod
     def of_channel(cls, channel: Channel) -> ChannelScores:
         fired = channel.trigger
         runs = alarm_runs(fired, channel.onset)
-        return cls(channel.deviation, channel.anomalous, fired, len(runs))
+        return cls(channel.deviation, channel.anomalous, fired, runs)
 
 
 @dataclass

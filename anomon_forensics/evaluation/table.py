@@ -5,7 +5,8 @@ frame of the nominal drives; next to its area, the hit rate at a 1 % false-posit
 share of fault frames above the 99th percentile of the nominal frames' scores). An event
 (one fault window) is detected when an alarm (a rising edge of the monitor's trigger) goes off
 inside it or within ``GRACE_S`` after it; latency runs from the fault's onset to that alarm.
-False alarms: separate trigger onsets on nominal drives, per hour.
+False alarms: the alarms (incidents) on nominal drives, per hour, each also listed with the
+drive and the seconds into it where its evidence began, where it fired and where it ended.
 """
 
 from __future__ import annotations
@@ -64,6 +65,19 @@ class NominalRow:
     frames_over_threshold: float
     false_alarms: int
     false_alarms_per_hour: float
+
+
+@dataclass(frozen=True)
+class FalseAlarmRow:
+    """One alarm on a nominal drive; times in seconds from the drive's first frame."""
+
+    monitor: str
+    drive: str
+    start_s: float
+    fired_s: float
+    end_s: float
+    #: The largest deviation inside the alarm (in the channel's own units).
+    peak_deviation: float
 
 
 #: Which monitor's scenarios each baseline is measured on.
@@ -158,6 +172,29 @@ def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
     return rows
 
 
+def false_alarm_rows(evaluation: EvaluationSet) -> list[FalseAlarmRow]:
+    """Every alarm of every monitor on the nominal drives, drive by drive in time order."""
+    rows = []
+    for monitor in evaluation.monitors:
+        for drive in evaluation.nominal:
+            scores = drive.scores[monitor]
+            seconds = (drive.stamp_ns - drive.stamp_ns[0]) / 1e9 if drive.stamp_ns.size else []
+            for first, last in scores.runs:
+                inside = scores.deviation[first : last + 1]
+                peak = float(np.nanmax(inside)) if np.isfinite(inside).any() else float("nan")
+                rows.append(
+                    FalseAlarmRow(
+                        monitor=monitor,
+                        drive=str(drive.path),
+                        start_s=round(float(seconds[first]), 3),
+                        fired_s=round(float(seconds[scores.fired_at((first, last))]), 3),
+                        end_s=round(float(seconds[last]), 3),
+                        peak_deviation=peak,
+                    )
+                )
+    return rows
+
+
 def _number(value: float, digits: int = 3) -> str:
     return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
 
@@ -222,9 +259,11 @@ def roc_figure(evaluation: EvaluationSet) -> Any:
 
 
 def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
-    """Write ``evaluation.md``, ``detection.csv``, ``nominal.csv``, ``evaluation.json`` and
-    ``roc.png`` into ``out`` (replaced whole, atomically); return the markdown."""
+    """Write ``evaluation.md``, ``detection.csv``, ``nominal.csv``, ``false_alarms.csv``,
+    ``evaluation.json`` and ``roc.png`` into ``out`` (replaced whole, atomically); return the
+    markdown."""
     detections, nominal = detection_rows(evaluation), nominal_rows(evaluation)
+    false_alarms = false_alarm_rows(evaluation)
     text = markdown(detections, nominal)
     with writing_folder(Path(out), "evaluation") as staging:
         header = f"# Evaluation\n\n`{command}`\n\n{len(evaluation.drives)} drives.\n\n"
@@ -232,6 +271,7 @@ def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
         tables: list[tuple[str, type, list[Any]]] = [
             ("detection.csv", DetectionRow, detections),
             ("nominal.csv", NominalRow, nominal),
+            ("false_alarms.csv", FalseAlarmRow, false_alarms),
         ]
         for name, row_type, rows in tables:
             with (staging / name).open("w", newline="") as stream:
@@ -248,6 +288,7 @@ def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
             "skipped": evaluation.skipped,
             "detection": [asdict(r) for r in detections],
             "nominal": [asdict(r) for r in nominal],
+            "false_alarms": [asdict(r) for r in false_alarms],
         }
         (staging / "evaluation.json").write_text(json.dumps(record, indent=2) + "\n")
         figure = roc_figure(evaluation)
