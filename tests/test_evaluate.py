@@ -196,7 +196,8 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
         by_key[("cfam", "late-right")]["frame_auroc"]
         == by_key[("cfam (k-of-n)", "late-right")]["frame_auroc"]
     )
-    record = json.loads((out / "evaluation.json").read_text())
+    # Strict JSON: an unknown figure is null, never NaN.
+    record = json.loads((out / "evaluation.json").read_text(), parse_constant=pytest.fail)
     assert [n["monitor"] for n in record["nominal"]] == monitors
     assert record["nominal"][0]["drives"] == 1
     assert record["nominal"][0]["hours"] == pytest.approx(24 / 3600, rel=0.01)

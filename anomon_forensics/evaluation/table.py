@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from anomon_forensics.folders import writing_folder
+from anomon_forensics.report.render import finite_json
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
 from .labels import CLASS_CHANNEL
@@ -290,7 +291,9 @@ def write_evaluation(evaluation: EvaluationSet, out: Path, command: str) -> str:
             "nominal": [asdict(r) for r in nominal],
             "false_alarms": [asdict(r) for r in false_alarms],
         }
-        (staging / "evaluation.json").write_text(json.dumps(record, indent=2) + "\n")
+        # JSON has no NaN: an unknown figure (no latency without a detection) is null.
+        text_json = json.dumps(finite_json(record), indent=2, allow_nan=False)
+        (staging / "evaluation.json").write_text(text_json + "\n")
         figure = roc_figure(evaluation)
         figure.savefig(staging / "roc.png", dpi=100)
         plt.close(figure)
