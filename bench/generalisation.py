@@ -47,6 +47,8 @@ CLI = str(Path(sys.executable).with_name("anomon-forensics"))
 #: The channel meant to catch each fault class, and its baseline.
 OWN = {"controller": ("cfam", "regressor"), "system": ("sfam", "motion"), "sensor": ("sensor", "")}
 CHANNELS = ("cfam", "sfam", "sensor")
+#: Ends the tables this bench writes into ``bench/results.md``; the text after it is kept.
+END_OF_TABLES = "\n<!-- end of the tables bench/generalisation.py writes -->\n"
 
 
 def run(*args: str) -> str:
@@ -264,8 +266,10 @@ def write(figures: list[dict[str, Any]]) -> None:
     figures = [f for f in kept if f["vehicle"] not in names] + figures
     FIGURES.write_text(json.dumps(figures, indent=2) + "\n")
     text = RESULTS.read_text() if RESULTS.is_file() else "# Results\n"
-    head = text.split("## Generalisation", 1)[0].rstrip() + "\n\n"
-    RESULTS.write_text(head + markdown(figures))
+    head, _, rest = text.partition("## Generalisation")
+    # What follows the generated tables (the reading of them) is kept as it was.
+    notes = rest.partition(END_OF_TABLES)[2] if END_OF_TABLES in rest else "\n"
+    RESULTS.write_text(head.rstrip() + "\n\n" + markdown(figures) + END_OF_TABLES + notes)
 
 
 def main() -> None:
