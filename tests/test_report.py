@@ -77,6 +77,12 @@ def test_the_report_is_written_from_the_analysis_alone(analysis: Analysis, tmp_p
 
         with Image.open(out / "figures" / f"incident_{incident.id}_clip.gif") as clip:
             assert clip.n_frames == len(evidence.clip) > len(evidence.positions)
+            # The clip's frames are the evidence's, in at most 64 colours and close to them
+            # (its first frame is outside the incident: no red frame drawn on it).
+            first = np.asarray(clip.convert("RGB"), dtype=np.float64)
+            assert len(np.unique(first.reshape(-1, 3), axis=0)) <= 64
+            assert first.shape == evidence.clip[0].shape
+            assert np.abs(first[20:] - evidence.clip[0][20:]).mean() < 6.0
         assert evidence.clip_positions[0] < incident.start_index  # a second before it
         if evidence.predicted_at:
             assert f"incident_{incident.id}_prediction.png" in figures

@@ -11,6 +11,16 @@ import numpy.typing as npt
 from PIL import Image
 
 RED = (220, 30, 30)
+#: How a frame's palette is chosen. Fast octree is over ten times faster than PIL's default
+#: median cut at a slightly larger colour error (``python bench/clip.py``); a clip is for
+#: seeing the motion, the frame strips beside it keep every pixel.
+PALETTE_METHOD = Image.Quantize.FASTOCTREE
+
+
+def quantized(frame: npt.NDArray[np.uint8], method: Image.Quantize = PALETTE_METHOD) -> Image.Image:
+    """``frame (H, W, 3)`` RGB in 64 colours, undithered: far smaller than a dithered GIF
+    frame, and as clear at this size."""
+    return Image.fromarray(frame).quantize(colors=64, method=method, dither=Image.Dither.NONE)
 
 
 def write_clip(
@@ -30,8 +40,6 @@ def write_clip(
         label = f"{t:.2f} s"
         cv2.putText(canvas, label, (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3)
         cv2.putText(canvas, label, (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-        # 64 colours per frame, undithered: far smaller than the dithered default, and as
-        # clear at this size.
-        images.append(Image.fromarray(canvas).quantize(colors=64, dither=Image.Dither.NONE))
+        images.append(quantized(canvas))
     first, *rest = images
     first.save(target, save_all=True, append_images=rest, duration=frame_ms, loop=0)
