@@ -187,6 +187,8 @@ def collect(vehicle: str, measured_at: str) -> dict[str, Any]:
         "per_channel_false_alarms": {
             c: nominal[c]["false_alarms"] for c in CHANNELS if c in nominal
         },
+        # The report's incidents: an alarm of two channels at once counted once.
+        "incidents": nominal.get("incidents", {}).get("false_alarms"),
         # The same scores under the paper's k-of-n rule, as calibrated beside CUSUM.
         "per_channel_false_alarms_kofn": {
             c: nominal[f"{c} (k-of-n)"]["false_alarms"]
@@ -227,6 +229,8 @@ def markdown(figures: list[dict[str, Any]]) -> str:
     for f in figures:
         train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
         per_channel = ", ".join(f"{k} {v}" for k, v in f["per_channel_false_alarms"].items())
+        if f.get("incidents") is not None:
+            per_channel += f"; {f['incidents']} incidents"
         kofn = f.get("per_channel_false_alarms_kofn")
         kofn_text = (
             f"{sum(kofn.values())} ({', '.join(f'{k} {v}' for k, v in kofn.items())})"

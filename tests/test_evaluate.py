@@ -198,21 +198,40 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
     )
     # Strict JSON: an unknown figure is null, never NaN.
     record = json.loads((out / "evaluation.json").read_text(), parse_constant=pytest.fail)
-    assert [n["monitor"] for n in record["nominal"]] == monitors
+    assert [n["monitor"] for n in record["nominal"]] == [*monitors, "incidents"]
     assert record["nominal"][0]["drives"] == 1
     assert record["nominal"][0]["hours"] == pytest.approx(24 / 3600, rel=0.01)
     # Every false alarm is listed where it happened, as many as the nominal table counts.
     with (out / "false_alarms.csv").open() as stream:
         listed = list(csv.DictReader(stream))
     assert len(listed) == len(record["false_alarms"])
-    for n in record["nominal"]:
+    for n in record["nominal"][:-1]:
         mine = [r for r in listed if r["monitor"] == n["monitor"]]
         assert len(mine) == n["false_alarms"]
         assert all(r["drive"] == str(setup["nominal"]) for r in mine)
         assert all(
             0 <= float(r["start_s"]) <= float(r["fired_s"]) <= float(r["end_s"]) for r in mine
         )
+    # The last row counts the report's incidents: what analyze shows for the same drive.
+    result = runner.invoke(
+        app,
+        [
+            "analyze",
+            str(setup["nominal"]),
+            "--out",
+            str(tmp_path / "report"),
+            *("--cfam", str(setup["root"] / "cfam.pt"), "--sfam", str(setup["root"] / "sfam.pt")),
+        ],
+    )
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    incidents = record["nominal"][-1]
+    assert incidents["false_alarms"] == len(summary["incidents"])
+    by_monitor = {n["monitor"]: n["false_alarms"] for n in record["nominal"]}
+    channels = [by_monitor[c] for c in ("cfam", "sfam", "sensor")]
+    assert incidents["false_alarms"] <= sum(channels)
     assert "| CFAM | late-right | controller | yes |" in stdout
+    assert "| all channels (incidents) | 1 |" in stdout
     assert stdout == (out / "evaluation.md").read_text().split("drives.\n\n", 1)[1]
 
 

@@ -72,6 +72,9 @@ class ScoredDrive:
     faults: list[dict[str, Any]]
     stamp_ns: npt.NDArray[np.int64]
     scores: dict[str, ChannelScores] = field(default_factory=dict)
+    #: The analysis's incidents (every channel's alarms merged, as the report shows them), as
+    #: ``(first, last)`` frame indices.
+    incidents: list[tuple[int, int]] = field(default_factory=list)
 
     @property
     def seconds(self) -> float:
@@ -162,6 +165,7 @@ def evaluate_drives(
             faults, scenario = list(truth["fault_intervals"]), str(truth["scenario"])
         drive = ScoredDrive(log, scenario, faults, stamps)
         drive.scores.update(channel_scores(analysis))
+        drive.incidents = [(i.start_index, i.end_index) for i in analysis.incidents]
         for baseline in baselines:
             at, values = baseline.score_drive(log, options.drive)
             rule = trigger(baseline, "deviation", options.detection.trigger)

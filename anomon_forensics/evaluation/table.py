@@ -6,7 +6,9 @@ share of fault frames above the 99th percentile of the nominal frames' scores). 
 (one fault window) is detected when an alarm (a rising edge of the monitor's trigger) goes off
 inside it or within ``GRACE_S`` after it; latency runs from the fault's onset to that alarm.
 False alarms: the alarms (incidents) on nominal drives, per hour, each also listed with the
-drive and the seconds into it where its evidence began, where it fired and where it ended.
+drive and the seconds into it where its evidence began, where it fired and where it ended;
+and the report's incidents on them, every channel together (two channels alarming at once
+make one incident).
 """
 
 from __future__ import annotations
@@ -32,12 +34,16 @@ from .metrics import event_outcome, hit_rate, roc_auc, roc_curve
 from .run import KOFN_SUFFIX, EvaluationSet
 
 GRACE_S = 0.5
+#: The nominal table's row of the report's incidents: the monitors' channels together, an
+#: alarm of two channels at once counted once.
+INCIDENTS = "incidents"
 LABELS = {
     "cfam": "CFAM",
     "sfam": "SFAM",
     "sensor": "sensor health",
     "regressor": "steering regressor",
     "motion": "image motion",
+    INCIDENTS: "all channels (incidents)",
 }
 
 
@@ -170,6 +176,18 @@ def nominal_rows(evaluation: EvaluationSet) -> list[NominalRow]:
                 false_alarms_per_hour=alarms / hours if hours else float("nan"),
             )
         )
+    incidents = sum(len(d.incidents) for d in nominal)
+    rows.append(
+        NominalRow(
+            monitor=INCIDENTS,
+            drives=len(nominal),
+            hours=hours,
+            frames=int(sum(d.stamp_ns.size for d in nominal)),
+            frames_over_threshold=float("nan"),
+            false_alarms=incidents,
+            false_alarms_per_hour=incidents / hours if hours else float("nan"),
+        )
+    )
     return rows
 
 
