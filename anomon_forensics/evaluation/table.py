@@ -197,7 +197,7 @@ def false_alarm_rows(evaluation: EvaluationSet) -> list[FalseAlarmRow]:
     for monitor in evaluation.monitors:
         for drive in evaluation.nominal:
             scores = drive.scores[monitor]
-            seconds = (drive.stamp_ns - drive.stamp_ns[0]) / 1e9 if drive.stamp_ns.size else []
+            seconds = (drive.stamp_ns - drive.stamp_ns[:1]) / 1e9
             for first, last in scores.runs:
                 inside = scores.deviation[first : last + 1]
                 peak = float(np.nanmax(inside)) if np.isfinite(inside).any() else float("nan")
