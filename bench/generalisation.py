@@ -16,7 +16,9 @@ For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 4. ``evaluate`` on the unseen drives, then per variant: event recall and median latency of
    every channel on its own fault class, frame AUROC and hits at 1 % FPR against its
    baseline, false alarms per hour of all channels together (measured, and as ``calibrate``
-   predicted them).
+   predicted them), and what catching every fault of a kind costs in false alarms per hour
+   at the highest level of the channel's own rule that does (``evaluation/frontier.py``):
+   whether a miss is the score's or the calibration's.
 
 Writes the table to ``bench/results.md`` (its "Generalisation" section) and every figure to
 ``bench/results/generalisation.json``, after each variant so a partial run keeps its results.
@@ -169,6 +171,11 @@ def collect(vehicle: str, measured_at: str) -> dict[str, Any]:
                 "hits_at_1pct_fpr": r["hit_rate_at_1pct_fpr"],
                 "baseline_auroc": rival.get(r["scenario"], {}).get("frame_auroc"),
                 "baseline_hits": rival.get(r["scenario"], {}).get("hit_rate_at_1pct_fpr"),
+                # What catching every window costs in false alarms (evaluation/frontier.py).
+                "full_recall_per_hour": r.get("false_alarms_per_hour_at_full_recall"),
+                "baseline_full_recall_per_hour": rival.get(r["scenario"], {}).get(
+                    "false_alarms_per_hour_at_full_recall"
+                ),
             }
             for r in own
         ]
@@ -220,7 +227,11 @@ def markdown(figures: list[dict[str, Any]]) -> str:
         "Every variant trained, calibrated and evaluated with the command line at its "
         "defaults, on drives of that variant only; the unseen drives are never used for "
         "tuning. False alarms are counted as incidents; the k-of-n column counts them on the "
-        "same scores under the paper's rule, as calibrated beside CUSUM.",
+        "same scores under the paper's rule, as calibrated beside CUSUM. The last column of "
+        "the second table is what catching every window of a fault costs: the false alarms "
+        "per hour of the channel's own rule at the highest alarm level that detects them all "
+        "(`evaluation/frontier.py`); 0 means some level separates that fault from nominal "
+        "driving, a large figure that no placement of the rule can.",
         "",
         "| vehicle | code | train CFAM + SFAM (min) | unseen nominal (h) "
         "| false alarms (all channels) | per hour | predicted per hour | k-of-n false alarms |",
@@ -246,8 +257,9 @@ def markdown(figures: list[dict[str, Any]]) -> str:
     lines += [
         "",
         "| vehicle | fault | channel | detected | median latency (s) | frame AUROC "
-        "(baseline) | hits at 1 % FPR (baseline) |",
-        "|---|---|---|---|---|---|---|",
+        "(baseline) | hits at 1 % FPR (baseline) | false alarms per hour at full recall "
+        "(baseline) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for f in figures:
         for rows in f["classes"].values():
@@ -256,7 +268,9 @@ def markdown(figures: list[dict[str, Any]]) -> str:
                     f"| {f['vehicle']} | {r['scenario']} | {r['channel']} "
                     f"| {r['detected']}/{r['windows']} | {_n(r['median_latency_s'])} "
                     f"| {_n(r['frame_auroc'], 3)} ({_n(r['baseline_auroc'], 3)}) "
-                    f"| {_n(r['hits_at_1pct_fpr'])} ({_n(r['baseline_hits'])}) |"
+                    f"| {_n(r['hits_at_1pct_fpr'])} ({_n(r['baseline_hits'])}) "
+                    f"| {_n(r.get('full_recall_per_hour'), 1)} "
+                    f"({_n(r.get('baseline_full_recall_per_hour'), 1)}) |"
                 )
     return "\n".join(lines) + "\n"
 

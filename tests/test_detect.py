@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anomon_forensics.detection.alarm_rate import calibrate_channel, episode_peaks
+from anomon_forensics.detection.alarm_rate import calibrate_channel, contradicts, episode_peaks
 from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.detection.sensor import (
     SensorNorm,
@@ -131,6 +131,23 @@ def test_the_tail_extrapolates_a_known_rate() -> None:
     assert level == pytest.approx(np.log(400), rel=0.1)
 
 
+def test_a_tail_that_fits_as_bounded_is_extrapolated_as_exponential() -> None:
+    """A few minutes of driving cannot tell a bounded tail from a light one: a bounded fit
+    would set a rare level just above the highest peak seen."""
+    rng = np.random.default_rng(5)
+    shape, scale = -0.4, 1.0  # bounded: no excess above scale / 0.4 = 2.5
+    peaks = scale / shape * (rng.uniform(size=60) ** -shape - 1)
+    assert fit_gpd(peaks[peaks > np.quantile(peaks, 0.8)] - np.quantile(peaks, 0.8))[0] < 0
+    tail = fit_tail(peaks, 0.1)
+    assert tail.fitted
+    assert tail.shape == 0.0
+    excess = np.sort(peaks)[-tail.exceedances :] - tail.base
+    assert tail.scale == pytest.approx(excess.mean())
+    level = tail.level_for(0.25)
+    assert level > peaks.max()
+    assert tail.rate(level) == pytest.approx(0.25, rel=1e-6)
+
+
 def test_poisson_upper_bound() -> None:
     assert poisson_upper(0, 0.05) == pytest.approx(-np.log(0.05), rel=1e-6)  # 3.0
     assert poisson_upper(5, 0.05) == pytest.approx(10.513, rel=1e-3)
@@ -158,6 +175,33 @@ def test_the_interval_widens_when_one_drive_holds_the_tail() -> None:
     low_held, high_held = rate_interval(held, 6.0)
     low_even, high_even = rate_interval(even, 6.0)
     assert high_held - low_held > 1.5 * (high_even - low_even)
+
+
+def test_held_out_alarms_too_many_for_the_tail_contradict_it() -> None:
+    assert contradicts(0.25, 1, 8.0)  # 0.033 expected in 8 min: one is seen 3 % of the time
+    assert not contradicts(2.0, 3, 60.0)  # 2 expected in an hour: three is ordinary
+    assert not contradicts(0.25, 0, 8.0)
+
+
+def test_drives_left_out_that_alarm_set_the_expected_rate() -> None:
+    """A tail fitted on four drives promises the target; each drive left out in turn shows a
+    burst the other three never held: the estimate is what the drives left out raised."""
+    rng = np.random.default_rng(6)
+    drives = [nominal(rng, 2_400) for _ in range(4)]  # 8 min at 20 Hz
+    drives[1][1_000:1_010] = 3.0  # one drive's burst, far over anything else
+    drives[3][500:505] = 2.0
+    result = calibrate_channel(drives, INTERVAL_NS, 0.25)
+    estimate = result.estimate
+    assert estimate.leave_one_out_alarms is not None
+    assert estimate.leave_one_out_alarms >= 1
+    assert estimate.tail_per_hour == pytest.approx(0.25, rel=1e-6)
+    assert estimate.per_hour == pytest.approx(estimate.leave_one_out_per_hour)
+    assert estimate.low <= estimate.per_hour <= estimate.high
+    assert "drives left out of the calibration in turn" in estimate.sentence()
+    # An hour of nominal driving for 2 per hour: the drives left out agree with the tail.
+    calm = calibrate_channel([nominal(rng, 12_000) for _ in range(6)], INTERVAL_NS, 2.0)
+    assert calm.estimate.tail_per_hour is None
+    assert calm.estimate.per_hour == pytest.approx(2.0, rel=1e-6)
 
 
 def test_episodes_never_span_two_drives() -> None:

@@ -181,6 +181,12 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
         assert 0.0 <= float(row["frame_auroc"]) <= 1.0
         assert 0.0 <= float(row["hit_rate_at_1pct_fpr"]) <= 1.0
         assert float(row["recall"]) == int(row["detected"])
+        # What catching the fault costs: a rate for a channel with one rule, none for sensor.
+        at_full_recall = float(row["false_alarms_per_hour_at_full_recall"])
+        if row["monitor"].startswith("sensor"):
+            assert np.isnan(at_full_recall)
+        elif row["detected"] == "1":  # its own level catches it: so does the highest that does
+            assert at_full_recall >= 0.0
     expected = {(r["monitor"], r["scenario"]) for r in rows if r["expected"] == "True"}
     assert expected == {
         ("cfam", "late-right"),

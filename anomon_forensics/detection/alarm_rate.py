@@ -11,9 +11,12 @@ inside the grid lies farther from the curve's minimum) would never fire, whateve
 estimate says. The estimate is stored with a 90 % interval (whole drives resampled, so that
 a tail that one drive's roads hold is seen as the chance it is), the minutes of driving it
 rests on, and a leave-one-drive-out check (each drive in turn is left out, the rest
-calibrate, and its alarms are counted). It is called supported only where a tail was fitted,
-its interval stays within :data:`SUPPORT_FACTOR` of the target, and the drives left out
-agree.
+calibrate, and its alarms are counted). Where the drives left out raised more alarms than the
+fitted tail makes plausible (a one-sided Poisson test at :data:`HELD_OUT_SIGNIFICANCE`), the
+tail is contradicted by driving it was not fitted on: the expected rate is then the one seen
+on those drives, with its Poisson interval, and the tail's own figure is kept beside it. It is
+called supported only where a tail was fitted, its interval stays within
+:data:`SUPPORT_FACTOR` of the target, and the drives left out agree.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .tail import TailFit, fit_tail, rate_interval
+from .tail import TailFit, fit_tail, poisson_at_most, poisson_upper, rate_interval
 from .triggers import TriggerRule, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
@@ -45,6 +48,8 @@ KOFN_EPISODE_QUANTILE = 0.9
 #: An estimate whose interval or leave-one-out rate exceeds the target this many times over
 #: is not supported by the data.
 SUPPORT_FACTOR = 5.0
+#: Drives left out that raised alarms this unlikely under the fitted tail contradict it.
+HELD_OUT_SIGNIFICANCE = 0.05
 
 
 def episode_peaks(statistics: Sequence[FloatArray], base: float) -> FloatArray:
@@ -75,6 +80,9 @@ class FalseAlarmEstimate:
     leave_one_out_minutes: float | None
     supported: bool
     note: str
+    #: The fitted tail's own rate where the drives left out contradicted it (None: they did
+    #: not, and ``per_hour`` is the tail's).
+    tail_per_hour: float | None = None
 
     @property
     def leave_one_out_per_hour(self) -> float | None:
@@ -87,7 +95,15 @@ class FalseAlarmEstimate:
             f"expected false alarms per hour: {self.per_hour:.2g}, 90 % interval "
             f"{self.low:.2g}-{self.high:.2g}, from {self.minutes:.0f} min of nominal driving"
         )
-        return text + (f" ({self.note})" if self.note else "")
+        notes = [self.note] if self.note else []
+        if self.tail_per_hour is not None:
+            notes.insert(
+                0,
+                f"as raised by drives left out of the calibration in turn: "
+                f"{self.leave_one_out_alarms} in {self.leave_one_out_minutes or 0:.0f} min, "
+                f"where the fitted tail expects {self.tail_per_hour:.2g} per hour",
+            )
+        return text + (f" ({'; '.join(notes)})" if notes else "")
 
     def as_dict(self) -> dict[str, Any]:
         return {**asdict(self), "leave_one_out_per_hour": self.leave_one_out_per_hour}
@@ -236,6 +252,12 @@ def calibrate_channel(
     ]
     low, high = rate_interval(per_drive, level)
     check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
+    tail_rate = None
+    if check is not None and contradicts(expected, *check):
+        alarms, held_hours = check[0], check[1] / 60.0
+        tail_rate, expected = expected, alarms / held_hours
+        low = min(low, poisson_upper(alarms - 1, 0.95) / held_hours)
+        high = max(high, poisson_upper(alarms, 0.05) / held_hours)
     minutes = tail.hours * 60.0
     estimate = FalseAlarmEstimate(
         target_per_hour=per_hour,
@@ -249,6 +271,7 @@ def calibrate_channel(
         leave_one_out_minutes=None if check is None else check[1],
         supported=True,
         note="",
+        tail_per_hour=tail_rate,
     )
     note = support_note(estimate, tail.fitted, int(tail.peaks.size))
     if reach is not None and sensitivity > reach:  # the worse news: faults will be missed
@@ -260,6 +283,15 @@ def calibrate_channel(
         )
     estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})
     return ChannelCalibration(best.rule, estimate, sensitivity)
+
+
+def contradicts(per_hour: float, alarms: int, minutes: float) -> bool:
+    """Whether ``alarms`` in ``minutes`` of held-out driving are too many for ``per_hour``:
+    at least that many would be seen less often than :data:`HELD_OUT_SIGNIFICANCE`."""
+    if alarms == 0 or not minutes > 0:
+        return False
+    at_least = 1.0 - poisson_at_most(alarms - 1, per_hour * minutes / 60.0)
+    return at_least < HELD_OUT_SIGNIFICANCE
 
 
 def support_note(estimate: FalseAlarmEstimate, fitted: bool, episodes: int) -> str:

@@ -7,6 +7,13 @@ levels that a few minutes of nominal driving never reach.
 
 The interval resamples whole drives: one drive's episodes come from one road, and its sharp
 bends give several at once, so a tail that one drive holds is seen as the chance it is.
+
+A tail is never extrapolated as bounded. A few minutes of driving cannot tell a bounded tail
+(shape < 0) from a light unbounded one, and the few exceedances they give often fit a bounded
+one by chance: its end point then lies just above the highest peak seen, and a level set there
+is promised to be nearly never exceeded. Where the fit's shape comes out negative, the
+exponential tail (shape 0) fitted to the same exceedances is used instead: it keeps the rate
+falling with the level at the pace the exceedances show, without an end.
 """
 
 from __future__ import annotations
@@ -132,9 +139,6 @@ class TailFit:
         ratio = base_rate / per_hour
         if abs(self.shape) < 1e-9:
             return self.base + self.scale * math.log(ratio)
-        if self.shape < 0:  # a bounded tail: never above its end point
-            end = self.base - self.scale / self.shape
-            return min(end, self.base + self.scale / self.shape * (ratio**self.shape - 1.0))
         return self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
 
 
@@ -151,24 +155,30 @@ def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
     if excess.size < MIN_EXCEEDANCES:
         return TailFit(peaks, hours, float(peaks.max()), 0, 0.0, 1.0)
     shape, scale = fit_gpd(excess)
+    if shape < 0:  # never extrapolated as bounded (module docstring)
+        shape, scale = 0.0, float(excess.mean())
     return TailFit(peaks, hours, base, int(excess.size), shape, scale)
+
+
+def poisson_at_most(count: int, mu: float) -> float:
+    """P(N <= count) for N Poisson with mean ``mu`` (0 for a negative count)."""
+    if count < 0:
+        return 0.0
+    term = total = math.exp(-mu)
+    for i in range(1, count + 1):
+        term *= mu / i
+        total += term
+    return total
 
 
 def poisson_upper(count: int, probability: float) -> float:
     """The mean ``mu`` under which seeing at most ``count`` events has ``probability``
     (one-sided upper confidence bound of a Poisson mean: 3.0 for 0 events at 0.05)."""
-
-    def at_most(mu: float) -> float:
-        term = total = math.exp(-mu)
-        for i in range(1, count + 1):
-            term *= mu / i
-            total += term
-        return total
-
     low, high = 0.0, count + 10.0 * math.sqrt(count + 1) + 10.0
-    for _ in range(100):  # bisection: at_most falls as mu grows
+    for _ in range(100):  # bisection: P(N <= count) falls as mu grows
         middle = (low + high) / 2
-        low, high = (middle, high) if at_most(middle) > probability else (low, middle)
+        below = poisson_at_most(count, middle) > probability
+        low, high = (middle, high) if below else (low, middle)
     return (low + high) / 2
 
 

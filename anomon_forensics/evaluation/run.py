@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from anomon_forensics.analysis import Analysis, AnalyzeOptions
-from anomon_forensics.detection.channels import Channel, paper_rule_channels
+from anomon_forensics.detection.channels import Channel, DeviationChannel, paper_rule_channels
 from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 from anomon_forensics.errors import UsageError
 from anomon_forensics.monitors import Baseline, trigger
@@ -35,12 +35,15 @@ KOFN_SUFFIX = " (k-of-n)"
 class ChannelScores:
     """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
     frames are over its threshold and when it is triggered, both ``(F,)``, and the alarms it
-    raised as ``(first, last)`` frame indices (its incidents, ``detection.triggers.alarm_runs``)."""
+    raised as ``(first, last)`` frame indices (its incidents, ``detection.triggers.alarm_runs``).
+    ``rule``: the one rule behind the trigger (None for the sensor channel, whose parts each
+    have their own)."""
 
     deviation: npt.NDArray[np.float64]
     anomalous: npt.NDArray[np.bool_]
     trigger: npt.NDArray[np.bool_]
     runs: list[tuple[int, int]]
+    rule: TriggerRule | None = None
 
     @property
     def alarms(self) -> int:
@@ -55,13 +58,14 @@ class ChannelScores:
     def of(cls, deviation: npt.NDArray[np.float64], rule: TriggerRule) -> ChannelScores:
         fired = rule.fires(deviation)
         runs = alarm_runs(fired, partial(rule.onset, deviation))
-        return cls(deviation, rule.anomalous(deviation), fired, runs)
+        return cls(deviation, rule.anomalous(deviation), fired, runs, rule)
 
     @classmethod
     def of_channel(cls, channel: Channel) -> ChannelScores:
         fired = channel.trigger
         runs = alarm_runs(fired, channel.onset)
-        return cls(channel.deviation, channel.anomalous, fired, runs)
+        rule = channel.rule if isinstance(channel, DeviationChannel) else None
+        return cls(channel.deviation, channel.anomalous, fired, runs, rule)
 
 
 @dataclass

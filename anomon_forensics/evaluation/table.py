@@ -5,6 +5,10 @@ frame of the nominal drives; next to its area, the hit rate at a 1 % false-posit
 share of fault frames above the 99th percentile of the nominal frames' scores). An event
 (one fault window) is detected when an alarm (a rising edge of the monitor's trigger) goes off
 inside it or within ``GRACE_S`` after it; latency runs from the fault's onset to that alarm.
+Beside them, what catching every window of a scenario costs: the false alarms per hour of
+the channel's own rule at the highest alarm level that detects them all (``frontier.py``),
+which tells a score that cannot separate the faults from nominal driving from a level
+calibration placed badly.
 False alarms: the alarms (incidents) on nominal drives, per hour, each also listed with the
 drive and the seconds into it where its evidence began, where it fired and where it ended;
 and the report's incidents on them, every channel together (two channels alarming at once
@@ -29,6 +33,7 @@ from anomon_forensics.folders import writing_folder
 from anomon_forensics.report.render import finite_json
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
+from .frontier import FaultEvent, false_alarms_at_full_recall
 from .labels import CLASS_CHANNEL
 from .metrics import event_outcome, hit_rate, roc_auc, roc_curve
 from .run import KOFN_SUFFIX, EvaluationSet
@@ -61,6 +66,10 @@ class DetectionRow:
     frame_auroc: float
     #: Share of fault-window frames over the 99th percentile of the nominal frames' scores.
     hit_rate_at_1pct_fpr: float
+    #: The channel's own rule at the highest alarm level that detects every window of the
+    #: scenario: its false alarms per hour on the nominal drives (``frontier.py``; NaN where
+    #: no level detects them all, or the channel has no single rule).
+    false_alarms_per_hour_at_full_recall: float
 
 
 @dataclass(frozen=True)
@@ -112,6 +121,22 @@ def fault_kinds(evaluation: EvaluationSet) -> list[str]:
     return sorted(kinds, key=lambda k: (order.index(k) if k in order else len(order), k))
 
 
+def _at_full_recall(evaluation: EvaluationSet, monitor: str, kind: str, grace_ns: int) -> float:
+    """:func:`frontier.false_alarms_at_full_recall` of one monitor on one fault kind."""
+    events, nominal = [], []
+    for drive in evaluation.drives:
+        scores = drive.scores[monitor]
+        if scores.rule is None:  # the sensor channel: no single level to lower
+            return float("nan")
+        if drive.scenario == "nominal":
+            nominal.append((scores.rule, scores.deviation))
+        for fault in (f for f in drive.faults if f["kind"] == kind):
+            start, end = int(fault["start_ns"]), int(fault["end_ns"])
+            events.append(FaultEvent(scores.rule, scores.deviation, drive.stamp_ns, start, end))
+    hours = sum(d.seconds for d in evaluation.nominal) / 3600
+    return false_alarms_at_full_recall(events, nominal, hours, grace_ns)
+
+
 def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
     grace_ns = int(GRACE_S * 1e9)
     rows = []
@@ -150,6 +175,9 @@ def detection_rows(evaluation: EvaluationSet) -> list[DetectionRow]:
                     ),
                     frame_auroc=roc_auc(positive, negative),
                     hit_rate_at_1pct_fpr=hit_rate(positive, negative, 0.01),
+                    false_alarms_per_hour_at_full_recall=_at_full_recall(
+                        evaluation, monitor, kind, grace_ns
+                    ),
                 )
             )
     return rows
@@ -222,15 +250,16 @@ def markdown(detections: list[DetectionRow], nominal: list[NominalRow]) -> str:
     """The tables as markdown: detection per monitor and scenario, then nominal driving."""
     lines = [
         "| monitor | scenario | class | own class | detected | recall | median latency (s) "
-        "| frame AUROC | hits at 1 % FPR |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| frame AUROC | hits at 1 % FPR | false alarms per hour at full recall |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in detections:
         lines.append(
             f"| {label(row.monitor)} | {row.scenario} | {row.fault_class} "
             f"| {'yes' if row.expected else ''} | {row.detected}/{row.windows} "
             f"| {_number(row.recall, 2)} | {_number(row.median_latency_s, 2)} "
-            f"| {_number(row.frame_auroc)} | {_number(row.hit_rate_at_1pct_fpr, 2)} |"
+            f"| {_number(row.frame_auroc)} | {_number(row.hit_rate_at_1pct_fpr, 2)} "
+            f"| {_number(row.false_alarms_per_hour_at_full_recall, 1)} |"
         )
     lines += [
         "",
