@@ -48,7 +48,7 @@ def _check_nominal(log: Path) -> None:
         raise UsageError(f"{log}: its .truth.json lists faults; calibrate on nominal drives only")
 
 
-def _scorer(
+def scorer(
     record: dict[str, Any], device: str, drive: DriveOptions, path: Path
 ) -> Callable[[Path], Scored]:
     """A function from a log to its :data:`Scored`: the monitors as ``analyze`` scores them
@@ -98,45 +98,52 @@ def recalibrate(
     for log in logs:
         _check_nominal(log)
     kind = str(record["kind"])
-    score = _scorer(record, device, drive or DriveOptions(), Path(model))
-    deviations, curves, details, intervals, used = [], [], [], [], []
+    score = scorer(record, device, drive or DriveOptions(), Path(model))
+    drives: list[Scored] = []
+    used = []
     for number, log in enumerate(logs, start=1):
-        deviation, curve, detail, interval_ns = score(log)
-        deviations.append(deviation)
-        curves.append(curve)
-        details.append(detail)
-        intervals.append(interval_ns)
-        scored = int(np.isfinite(deviation).sum())
+        drives.append(score(log))
+        scored = int(np.isfinite(drives[-1][0]).sum())
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored")
-    if not any(np.isfinite(d).any() for d in deviations):
+    if not any(np.isfinite(d[0]).any() for d in drives):
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
-    monitor = kind in ("cfam", "sfam")
-    floor = resolution_floor(record) if monitor else 0.0
-    interval_ns = int(np.median(intervals))
-    kept = [c for c in curves if c is not None]
-    kept_details = [d for d in details if d is not None]
-    detection = calibrate_monitor(
-        deviations,
-        kept if len(kept) == len(curves) else None,
-        interval_ns,
-        false_alarms_per_hour,
-        floor=floor,
-        window=window,
-        details=kept_details if len(kept_details) == len(details) else None,
-        reach=grid_span(record) if monitor else None,
-    )
+    detection = detection_for(record, drives, false_alarms_per_hour, window)
+    frames = sum(int(np.isfinite(d[0]).sum()) for d in drives)
     new = {key: value for key, value in record.items() if key not in _HEADER}
     previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}
     new.update(legacy_fields(detection))
     new["detection"] = detection
     new["calibration"] = {
         "logs": used,
-        "minutes": sum(int(np.isfinite(d).sum()) for d in deviations) * interval_ns / 6e10,
+        "minutes": frames * int(np.median([d[3] for d in drives])) / 6e10,
         "previous": previous,  # the one before (not its own history)
     }
     save_model(out, kind, new)
     return {"kind": kind, **new}
+
+
+def detection_for(
+    record: dict[str, Any], drives: list[Scored], false_alarms_per_hour: float, window: int
+) -> dict[str, Any]:
+    """The ``detection`` section of a model file of ``record``'s kind, from its nominal
+    ``drives`` as :func:`recalibrate` scores them."""
+    deviations = [d[0] for d in drives]
+    curves = [d[1] for d in drives]
+    details = [d[2] for d in drives]
+    monitor = str(record["kind"]) in ("cfam", "sfam")
+    kept = [c for c in curves if c is not None]
+    kept_details = [d for d in details if d is not None]
+    return calibrate_monitor(
+        deviations,
+        kept if len(kept) == len(curves) else None,
+        int(np.median([d[3] for d in drives])),
+        false_alarms_per_hour,
+        floor=resolution_floor(record) if monitor else 0.0,
+        window=window,
+        details=kept_details if len(kept_details) == len(details) else None,
+        reach=grid_span(record) if monitor else None,
+    )
 
 
 def describe(record: dict[str, Any]) -> list[str]:
