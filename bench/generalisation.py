@@ -241,7 +241,7 @@ def markdown(figures: list[dict[str, Any]]) -> str:
         train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
         per_channel = ", ".join(f"{k} {v}" for k, v in f["per_channel_false_alarms"].items())
         if f.get("incidents") is not None:
-            per_channel += f"; {f['incidents']} incidents"
+            per_channel += f"; {f['incidents']} incident{'' if f['incidents'] == 1 else 's'}"
         kofn = f.get("per_channel_false_alarms_kofn")
         kofn_text = (
             f"{sum(kofn.values())} ({', '.join(f'{k} {v}' for k, v in kofn.items())})"
