@@ -101,15 +101,16 @@ def recalibrate(
     score = scorer(record, device, drive or DriveOptions(), Path(model))
     drives: list[Scored] = []
     used = []
+    frames = 0  # scored over every drive
     for number, log in enumerate(logs, start=1):
         drives.append(score(log))
         scored = int(np.isfinite(drives[-1][0]).sum())
+        frames += scored
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored")
-    if not any(np.isfinite(d[0]).any() for d in drives):
+    if not frames:
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
     detection = detection_for(record, drives, false_alarms_per_hour, window)
-    frames = sum(int(np.isfinite(d[0]).sum()) for d in drives)
     new = {key: value for key, value in record.items() if key not in _HEADER}
     previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}
     new.update(legacy_fields(detection))

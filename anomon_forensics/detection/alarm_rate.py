@@ -95,14 +95,15 @@ class FalseAlarmEstimate:
             f"expected false alarms per hour: {self.per_hour:.2g}, 90 % interval "
             f"{self.low:.2g}-{self.high:.2g}, from {self.minutes:.0f} min of nominal driving"
         )
-        notes = [self.note] if self.note else []
+        notes = []
         if self.tail_per_hour is not None:
-            notes.insert(
-                0,
+            notes.append(
                 f"as raised by drives left out of the calibration in turn: "
                 f"{self.leave_one_out_alarms} in {self.leave_one_out_minutes or 0:.0f} min, "
-                f"where the fitted tail expects {self.tail_per_hour:.2g} per hour",
+                f"where the fitted tail expects {self.tail_per_hour:.2g} per hour"
             )
+        if self.note:
+            notes.append(self.note)
         return text + (f" ({'; '.join(notes)})" if notes else "")
 
     def as_dict(self) -> dict[str, Any]:

@@ -50,8 +50,8 @@ def _highest_reached(events: Sequence[FaultEvent], grace_ns: int) -> float:
     no level above it detects them all."""
     peaks = []
     for event in events:
-        rule = event.rule
-        free = with_threshold(rule, math.inf) if rule.rule == "cusum" else rule
+        # Uncapped: a CUSUM's cap follows its level; the k-of-n statistic ignores its threshold.
+        free = with_threshold(event.rule, math.inf)
         inside = (event.stamp_ns >= event.start_ns) & (event.stamp_ns <= event.end_ns + grace_ns)
         statistic = free.statistic(event.score)[inside]
         peaks.append(float(statistic.max()) if statistic.size else 0.0)

@@ -11,7 +11,7 @@ import numpy.typing as npt
 from PIL import Image
 
 RED = (220, 30, 30)
-#: How a frame's palette is chosen. Fast octree is over ten times faster than PIL's default
+#: How a frame's palette is chosen. Fast octree is about eight times faster than PIL's default
 #: median cut at a slightly larger colour error (``python bench/clip.py``); a clip is for
 #: seeing the motion, the frame strips beside it keep every pixel.
 PALETTE_METHOD = Image.Quantize.FASTOCTREE
