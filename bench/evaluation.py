@@ -112,9 +112,9 @@ def main() -> None:
     print(table)
     minutes = (time.perf_counter() - started) / 60
     nominal = sum(1 for p in drives if p.name.startswith("nominal"))
-    # Other benchmarks' sections (bench/generalisation.py's) are kept below this one.
+    # Every other benchmark's section (the first "## " heading on) is kept below this one.
     earlier = args.results.read_text() if args.results.is_file() else ""
-    kept = earlier[earlier.index("## Generalisation") :] if "## Generalisation" in earlier else ""
+    kept = earlier[earlier.index("\n## ") + 1 :] if "\n## " in earlier else ""
     args.results.write_text(
         "# Evaluation\n\n"
         "Reproduce with `.venv/bin/python bench/evaluation.py` (it simulates the set, fits the "

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import shutil
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +72,23 @@ def timed_run(
     return time.perf_counter() - started, [r.as_record() for r in results]
 
 
+def _analyse_share(logs: list[Path], out: Path) -> float:
+    """One plain process's share of the fleet, torch on one thread (as a Ray task of one CPU)."""
+    torch.set_num_threads(1)
+    return timed_run(logs, out)[0]
+
+
+def process_run(logs: list[Path], out: Path, processes: int) -> float:
+    """Wall time of ``processes`` plain processes analysing ``logs`` in equal shares at once,
+    started fresh (spawned, as Ray starts its workers), so that their start-up counts too."""
+    shares = [logs[start::processes] for start in range(processes)]
+    started = time.perf_counter()
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(processes, mp_context=context) as pool:
+        list(pool.map(_analyse_share, shares, [out / f"share{n}" for n in range(processes)]))
+    return time.perf_counter() - started
+
+
 def long_log(seconds: float, slice_s: float, cpus: int) -> None:
     """One long drive in one piece here, and in slices on a local Ray."""
     DATA.mkdir(parents=True, exist_ok=True)
@@ -98,6 +117,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--one-thread", action="store_true", help="add a one-thread run")
+    parser.add_argument(
+        "--processes", action="store_true", help="add plain processes, one thread each"
+    )
     parser.add_argument("--long-log", type=float, default=0.0, help="one drive this long (s)")
     parser.add_argument("--slice-seconds", type=float, default=30.0)
     args = parser.parse_args()
@@ -125,6 +147,13 @@ def main() -> None:
         same = same and single == local
         print(f"sequential, one thread:   {one_thread:.1f} s ({frames / one_thread:.0f} frames/s)")
         print(f"Ray against one thread:   {one_thread / on_ray:.2f}x (cores: {args.cpus})")
+        if args.processes:
+            plain = process_run(logs, out / "processes", args.cpus)
+            print(
+                f"{args.cpus} plain processes:       {plain:.1f} s ({frames / plain:.0f} frames/s)"
+            )
+            print(f"processes against one thread: {one_thread / plain:.2f}x (the ceiling)")
+            print(f"Ray against the processes:    {plain / on_ray:.2f}x")
     print(f"summaries identical: {same}; fleet verdicts: {fleet_json['verdicts']}")
     if not same:
         raise SystemExit("the Ray run's summaries differ from the sequential run's")
