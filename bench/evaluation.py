@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -89,6 +90,7 @@ def main() -> None:
     for model in (regressor, motion):  # the same calibration drives as the monitors
         recalibrate(model, calibration, model, echo=lambda line: None)
     print(f"set and baselines ready in {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    scratch = DATA / "evaluate-out"
     command = [
         "anomon-forensics",
         "evaluate",
@@ -102,12 +104,17 @@ def main() -> None:
         "--motion",
         str(motion.relative_to(ROOT)),
         "--out",
-        os.path.relpath(args.out.resolve(), ROOT),
+        os.path.relpath(scratch, ROOT),
     ]
     executable = Path(sys.executable).with_name("anomon-forensics")
+    shutil.rmtree(scratch, ignore_errors=True)  # this bench's own last output
     result = subprocess.run(
-        [str(executable), *command[1:]], cwd=ROOT, check=True, capture_output=True, text=True
+        [str(executable), *command[1:]], cwd=ROOT, capture_output=True, text=True
     )
+    if result.returncode != 0:
+        raise SystemExit(f"evaluate failed: {result.stderr.strip()}")
+    # evaluate writes only into a folder it owns; the results folder is refreshed from it.
+    shutil.copytree(scratch, args.out, dirs_exist_ok=True)
     table = result.stdout
     print(table)
     minutes = (time.perf_counter() - started) / 60
