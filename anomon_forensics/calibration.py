@@ -35,8 +35,8 @@ from .pipeline import analyze_drive
 _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = tuple(REGISTRY)
-#: A drive's deviations ``(F,)``, curves ``(F, N)`` and image detail ``(F,)`` (None for the
-#: baselines), and their frame interval.
+#: A drive's deviations ``(F,)``, curves ``(F, N)`` and image detail at the camera's size
+#: ``(F,)`` (None for the baselines), and their frame interval.
 Scored = tuple[
     npt.NDArray[np.float64], npt.NDArray[np.float32] | None, npt.NDArray[np.float64] | None, int
 ]
@@ -62,7 +62,7 @@ def scorer(
         def monitor(log: Path) -> Scored:
             analysis = analyze_drive(log, cfam, sfam, options)
             result = analysis.monitors[kind]
-            return result.deviation, result.curves, result.detail, analysis.frame_interval_ns
+            return result.deviation, result.curves, result.camera_detail, analysis.frame_interval_ns
 
         return monitor
     baseline = from_record(record, path=path)

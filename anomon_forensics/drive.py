@@ -38,7 +38,7 @@ from .ingest import (
     pick_steering,
     stamp_ns,
 )
-from .ingest.decode import ImageError, steering_value
+from .ingest.decode import ImageError, camera_grey, grey_detail, steering_value
 from .times import parse_time
 
 TimeSource = Literal["header", "log"]
@@ -120,7 +120,8 @@ class FramePlan:
 class FrameBatch:
     """A batch of decoded frames: ``index``, ``stamp_ns``, ``steering``, ``steering_next``
     are ``(B,)``; ``images`` is ``(B, H, W, 3)`` uint8 RGB; ``extra`` the same frames at other
-    sizes. ``index`` points into the plan."""
+    sizes; ``detail (B,)`` each frame's fine detail at the camera's own size
+    (``ingest.decode.grey_detail``; NaN unless asked for). ``index`` points into the plan."""
 
     index: npt.NDArray[np.int64]
     stamp_ns: npt.NDArray[np.int64]
@@ -128,6 +129,7 @@ class FrameBatch:
     steering: npt.NDArray[np.float64]
     steering_next: npt.NDArray[np.float64]
     extra: dict[tuple[int, int], npt.NDArray[np.uint8]] = field(default_factory=dict)
+    detail: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> int:
@@ -344,6 +346,7 @@ class Drive:
         only: Sequence[int] | None = None,
         span: tuple[int, int] | None = None,
         blocks: bool = False,
+        detail: bool = False,
     ) -> Iterator[FrameBatch]:
         """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
 
@@ -356,6 +359,9 @@ class Drive:
         ``start..stop-1``. With ``blocks``, a batch holds the decodable frames of one block of
         ``batch_size`` plan positions (``k * batch_size ..``), so that a pass over a part of
         the plan that starts at a block meets the very batches a pass over all of it does.
+        With ``detail``, each frame's fine detail is measured on the message decoded once more
+        at the camera's own size (``batch.detail``): shrinking a frame to a monitor's size
+        averages pixel noise away.
         """
         plan = self.plan
         wanted = None if only is None else {int(i) for i in only}
@@ -364,6 +370,7 @@ class Drive:
         decoders = {s: ImageDecoder(s) for s in sizes}
         camera, msgtype = plan.selection.camera_topic, plan.selection.camera_type
         buffers = {s: np.empty((batch_size, s[1], s[0], 3), dtype=np.uint8) for s in sizes}
+        details = np.full(batch_size, np.nan)
         picked: list[int] = []
         position = 0
         for message in self.reader.messages([camera]):
@@ -378,6 +385,8 @@ class Drive:
                 decoded = self.reader.decode(message)
                 for target, buffer in buffers.items():
                     buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
+                if detail:
+                    details[len(picked)] = grey_detail(camera_grey(decoded, msgtype))
                 picked.append(position)
             except (ImageError, DecodeError, KeyError, ValueError):
                 # Counted once per frame, however many passes (scoring, evidence) meet it.
@@ -386,17 +395,19 @@ class Drive:
             position += 1
             full = position % batch_size == 0 if blocks else len(picked) == batch_size
             if picked and full:
-                yield self._batch(picked, buffers, size)
+                yield self._batch(picked, buffers, size, details)
                 buffers = {s: np.empty_like(b) for s, b in buffers.items()}
+                details = np.full(batch_size, np.nan)
                 picked = []
         if picked:
-            yield self._batch(picked, buffers, size)
+            yield self._batch(picked, buffers, size, details)
 
     def _batch(
         self,
         picked: list[int],
         buffers: dict[tuple[int, int], npt.NDArray[np.uint8]],
         size: tuple[int, int],
+        details: npt.NDArray[np.float64],
     ) -> FrameBatch:
         index = np.asarray(picked, dtype=np.int64)
         count = index.size  # a batch may hold fewer frames than its buffers
@@ -407,6 +418,7 @@ class Drive:
             steering=self.plan.steering[index],
             steering_next=self.plan.steering_next[index],
             extra={s: b[:count] for s, b in buffers.items() if s != size},
+            detail=details[:count],
         )
 
     def close(self) -> None:

@@ -87,7 +87,7 @@ def _save_analysis(target: Path, log: Path, cfam: Any, sfam: Any) -> None:
     for name, channel in analysis.monitors.items():
         arrays[f"{name}_deviation"] = channel.deviation
         arrays[f"{name}_curves"] = channel.curves
-        arrays[f"{name}_detail"] = channel.detail
+        arrays[f"{name}_detail"] = channel.camera_detail
     np.savez_compressed(target, **arrays)
 
 
@@ -139,6 +139,7 @@ def channels(found: dict[str, dict[str, Any]], z: Any) -> dict[str, Any]:
             z[f"{k}_curves"],
             np.zeros(1),
             z[f"{k}_deviation"],
+            z[f"{k}_detail"],  # the input's detail, unread: the calibration reads the camera's
             z[f"{k}_detail"],
             found[k],
         )

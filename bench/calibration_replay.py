@@ -103,7 +103,7 @@ def _score(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[st
         out[name] = Drive(
             result.deviation,
             result.curves,
-            result.detail,
+            result.camera_detail,
             analysis.plan.stamp_ns,
             analysis.frame_interval_ns,
             analysis.sfam_stride if name == "sfam" else 1,

@@ -38,6 +38,7 @@ def synthetic_frames(count: int) -> FrameSet:
     rng = np.random.default_rng(0)
     return FrameSet(
         images=rng.integers(0, 255, (count, 128, 128, 3), dtype=np.uint8),
+        camera_detail=rng.uniform(5.0, 10.0, count),
         steering=rng.uniform(-0.3, 0.3, count),
         steering_next=rng.uniform(-0.3, 0.3, count),
         stamp_ns=np.arange(count, dtype=np.int64) * 50_000_000,

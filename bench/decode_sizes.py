@@ -11,7 +11,9 @@ frame to CFAM's 128x128 and SFAM's 64x48, both ways, in the same process:
   decoder, so SFAM beside CFAM sees exactly the pixels it sees alone.
 
 Prints frames per second of both, their ratio, and how far the shared path's SFAM frames were
-from the ones SFAM is trained on (mean absolute grey-level difference).
+from the ones SFAM is trained on (mean absolute grey-level difference); then the per-size
+decode again with the sensor channel's detail (``detail=True``: each frame decoded once more
+in grey at the camera's size), and what that adds per frame.
 """
 
 from __future__ import annotations
@@ -62,6 +64,15 @@ def per_size_decode(path: Path) -> tuple[float, np.ndarray, np.ndarray]:
     return seconds, np.concatenate(beside), np.concatenate(alone)
 
 
+def with_detail(path: Path) -> float:
+    """Seconds of the per-size decode that also measures each frame's detail, as ``analyze``."""
+    started = time.perf_counter()
+    with open_drive(path) as drive:
+        for _ in drive.batches(CFAM_SIZE, 64, also=[SFAM_SIZE], detail=True):
+            pass
+    return time.perf_counter() - started
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
@@ -84,6 +95,14 @@ def main() -> None:
     print(f"ratio per-size / shared: {shared_s / per_size_s:.2f}")
     print(f"SFAM frames beside CFAM equal SFAM's own: {np.array_equal(beside, alone)}")
     print(f"shared path's SFAM frames off SFAM's own by {grey:.2f} grey levels on average")
+    detail_s = with_detail(path)
+    per_size_again, _, _ = per_size_decode(path)  # again, after: the machine's pace may move
+    plain_s = (per_size_s + per_size_again) / 2
+    print(f"per-size with the detail: {frames / detail_s:7.1f} frames/s")
+    print(
+        f"the detail at the camera's size adds {(detail_s - plain_s) / frames * 1e3:.2f} ms "
+        f"a frame ({detail_s / plain_s:.2f}x the per-size decode without it)"
+    )
 
 
 if __name__ == "__main__":

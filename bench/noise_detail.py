@@ -8,7 +8,9 @@ of each variant) and each variant's trained models (their input sizes), decodes 
 at the camera's own size and at CFAM's and SFAM's input sizes (as ``analyze`` decodes them),
 and prints per size the image detail (``scoring.images.image_detail``) of the frames before
 the fault and of the noisy frames: the medians, the clean frames' 99th percentile and the
-noisy median over it. Written to ``bench/results/noise_detail.txt``.
+noisy median over it; the row ``sensor`` is the detail the sensor channel reads
+(``Drive.batches(detail=True)``: the camera's frame in grey). Written to
+``bench/results/noise_detail.txt``.
 """
 
 from __future__ import annotations
@@ -46,10 +48,12 @@ def details(log: Path, sizes: dict[str, tuple[int, int]]) -> dict[str, np.ndarra
     with open_drive(log) as drive:
         names = list(sizes)
         first, *rest = (sizes[n] for n in names)
-        for batch in drive.batches(first, also=rest):
+        out["sensor"] = []
+        for batch in drive.batches(first, also=rest, detail=True):
             for name in names:
                 images = batch.images if sizes[name] == first else batch.extra[sizes[name]]
                 out[name].append(image_detail(images))
+            out["sensor"].append(batch.detail)
             stamps.append(batch.stamp_ns)
     stamp = np.concatenate(stamps)
     in_fault = np.zeros(stamp.size, dtype=bool)
@@ -67,7 +71,7 @@ def variant_lines(vehicle: str) -> list[str]:
     runs = [details(folder / f"noise{seed}.mcap", sizes) for seed in (4000, 4001)]
     in_fault = np.concatenate([r["in_fault"] for r in runs])
     lines = []
-    for name, size in sizes.items():
+    for name, size in [*sizes.items(), ("sensor", sizes["camera"])]:
         values = np.concatenate([r[name] for r in runs])
         clean, noisy = values[~in_fault], values[in_fault]
         high = float(np.quantile(clean, 0.99))

@@ -5,6 +5,7 @@ import pytest
 
 from anomon_forensics.detection.alarm_rate import calibrate_channel, contradicts, episode_peaks
 from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
+from anomon_forensics.detection.channels import sensor_detail
 from anomon_forensics.detection.sensor import (
     SensorNorm,
     between_drive_spread,
@@ -21,6 +22,7 @@ from anomon_forensics.detection.triggers import (
     kth_largest,
 )
 from anomon_forensics.evaluation.metrics import alarm_onsets
+from anomon_forensics.scoring.drive_pass import MonitorScores
 from anomon_forensics.scoring.images import image_detail
 
 INTERVAL_NS = 50_000_000  # 20 Hz
@@ -289,6 +291,35 @@ def test_the_detail_feature_flags_a_noisy_camera_the_curves_miss() -> None:
     crossed = cross_fitted_scores(curves, details)
     others = SensorNorm(norm.floor, fit_norm(curves[1:], details[1:]).centre, norm.scale)
     np.testing.assert_array_equal(crossed[0], others.score(curves[0], 1, details[0]))
+
+
+def test_a_sensor_norm_says_where_its_detail_is_measured() -> None:
+    """New calibrations read the detail at the camera's size; a file calibrated before that
+    keeps reading the monitor's input image, as it was calibrated on."""
+    rng = np.random.default_rng(12)
+    curves = [_bowls(rng, 200, 0.1) for _ in range(2)]
+    stored = fit_norm(curves, [np.full(200, 6.0), np.full(200, 7.0)]).as_dict()
+    assert stored["detail_at"] == "camera"
+    legacy = {k: v for k, v in stored.items() if k != "detail_at"}
+    assert SensorNorm.from_dict(stored).detail_at == "camera"
+    assert SensorNorm.from_dict(legacy).detail_at == "input"
+    frames = curves[0].shape[0]
+    on_input, at_camera = np.full(frames, 2.0), np.full(frames, 20.0)
+
+    def scores(norm: dict[str, object]) -> MonitorScores:
+        return MonitorScores(
+            "cfam",
+            np.linspace(-1, 1, 15),
+            curves[0].astype(np.float32),
+            np.zeros(frames),
+            np.zeros(frames),
+            on_input,
+            at_camera,
+            {"detection": {"sensor": {"norm": norm}}},
+        )
+
+    assert sensor_detail(scores(stored)) is at_camera
+    assert sensor_detail(scores(legacy)) is on_input
 
 
 def _bowls(rng: np.random.Generator, frames: int, level: float) -> np.ndarray:

@@ -3,6 +3,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import cv2
 import make_fixtures as fx
 import numpy as np
 import pytest
@@ -14,7 +15,10 @@ from anomon_forensics.errors import (
     TopicSelectionError,
     UnknownTopicError,
 )
+from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.ingest import sniff_format
+from anomon_forensics.ingest.decode import camera_grey, grey_detail
+from anomon_forensics.scoring.images import image_detail
 from anomon_forensics.simulate import SimConfig, simulate
 
 DRIVE_FORMATS = ["mcap", "mcap-ros1", "ros1", "ros2", "ros2-mcap"]
@@ -233,3 +237,54 @@ def test_sixteen_bit_colour_keeps_its_colour(encoding: str, big_endian: bool) ->
         "data": np.ascontiguousarray(wide).tobytes(),
     }
     np.testing.assert_array_equal(raw_to_rgb(message), rgb.astype(np.uint8))
+
+
+def test_detail_at_the_camera_size_keeps_the_noise_a_monitor_size_averages_away(
+    tmp_path: Path,
+) -> None:
+    """The sensor channel's detail feature is measured on the frame at the camera's own size:
+    heavy pixel noise raises it several times over, where a 64x48 decode of the same noisy
+    640x480 frames is barely touched (``bench/noise_detail.py``)."""
+    log = tmp_path / "noise.mcap"
+    simulate(log, SimConfig(scenario="noise", seconds=14, seed=3, width=640, height=480))
+    truth = read_truth(log)
+    fault = truth["fault_intervals"][0]
+    with open_drive(log) as drive:
+        batches = list(drive.batches((64, 48), 32, detail=True))
+        plain = list(drive.batches((64, 48), 32))
+    stamps = np.concatenate([b.stamp_ns for b in batches])
+    noisy = (stamps >= fault["start_ns"]) & (stamps <= fault["end_ns"])
+    assert 5 < noisy.sum() < noisy.size - 5
+    camera = np.concatenate([b.detail for b in batches])
+    small = image_detail(np.concatenate([b.images for b in batches]))
+    assert np.isfinite(camera).all()
+    assert np.median(camera[noisy]) > 4 * camera[~noisy].max()
+    assert np.median(small[noisy]) < 2 * small[~noisy].max()
+    # Not asked for, the detail is not measured (no second decode).
+    assert np.isnan(np.concatenate([b.detail for b in plain])).all()
+
+
+def test_grey_detail_is_image_detail_of_a_grey_frame() -> None:
+    rng = np.random.default_rng(4)
+    grey = rng.integers(0, 256, (30, 41), dtype=np.uint8)
+    rgb = np.repeat(grey[None, :, :, None], 3, axis=3)  # (1, 30, 41, 3)
+    assert grey_detail(grey) == pytest.approx(float(image_detail(rgb)[0]), rel=1e-6)
+    assert np.isnan(grey_detail(grey[:1]))
+
+
+def test_camera_grey_keeps_every_second_pixel_of_a_wide_frame() -> None:
+    rng = np.random.default_rng(5)
+    rgb = rng.integers(0, 256, (20, 1400, 3), dtype=np.uint8)
+    message = {
+        "height": 20,
+        "width": 1400,
+        "encoding": "rgb8",
+        "step": 1400 * 3,
+        "is_bigendian": 0,
+        "data": rgb.tobytes(),
+    }
+    grey = camera_grey(message, "sensor_msgs/Image")
+    full = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    np.testing.assert_array_equal(grey, full[::2, ::2])
+    narrow = {**message, "width": 640, "step": 640 * 3, "data": rgb[:, :640].tobytes()}
+    assert camera_grey(narrow, "sensor_msgs/Image").shape == (20, 640)

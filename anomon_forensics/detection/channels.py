@@ -148,6 +148,13 @@ def deviation_channel(
     return DeviationChannel(**vars(scores), rule=rule)
 
 
+def sensor_detail(scores: MonitorScores) -> npt.NDArray[np.float64]:
+    """``(F,)`` the image detail the monitor's sensor calibration reads: at the camera's size,
+    or for files calibrated before it, of the monitor's input image."""
+    norm = stored_sensor_norm(scores.model)
+    return scores.detail if norm is not None and norm.detail_at == "input" else scores.camera_detail
+
+
 def sensor_channel(
     monitors: Mapping[str, MonitorScores],
     options: DetectionOptions,
@@ -165,10 +172,9 @@ def sensor_channel(
             rule = replace(rule, reference=options.sensor_threshold)
         # SFAM's curves change between frames one of its own steps apart, as calibrated.
         lag = sfam_stride if name == "sfam" else 1
+        detail = sensor_detail(scores)
         parts.append(
-            SensorPart(
-                name, norm.score(scores.curves, lag, scores.detail), rule.at_interval(interval_ns)
-            )
+            SensorPart(name, norm.score(scores.curves, lag, detail), rule.at_interval(interval_ns))
         )
     return SensorChannel(parts) if parts else None
 

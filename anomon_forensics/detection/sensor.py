@@ -6,8 +6,10 @@ SFAM's best DSSIM: noise and black frames fit badly), how far the curve rises ab
 flat curve: the image no longer says anything about the command) and how much it changed
 since the last frame (a frozen camera repeats one curve exactly). The curves alone do not
 tell heavy pixel noise from a hard scene on every vehicle, so a fourth feature is taken from
-the monitor's own input image: its fine detail (``scoring.images.image_detail``), which noise
-raises far above any nominal frame. Only a rise counts: detail also falls with dusk, fog or a
+the frame itself: its fine detail at the camera's own size (``ingest.decode.grey_detail``),
+which noise raises far above any nominal frame. (Measured on a monitor's shrunken input
+image, as model files calibrated before ``detail_at`` do, most of the noise is averaged
+away: ``bench/noise_detail.py``.) Only a rise counts: detail also falls with dusk, fog or a
 low-contrast road, and a black or covered lens is told by the curves already. Each feature
 is taken as a logarithm and compared with nominal driving by a robust z-score, on the side a
 failing camera moves it to; a frame's sensor score is the largest of them, calibrated and
@@ -18,7 +20,7 @@ features and are scored on those.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -72,14 +74,21 @@ def curve_features(
     return np.stack([low, spread, change, np.asarray(detail, dtype=np.float64)], axis=1)
 
 
+#: Where the detail feature is measured: on the camera's frame, or (files calibrated before
+#: the camera's) on the monitor's input image.
+DetailAt = Literal["camera", "input"]
+
+
 @dataclass(frozen=True)
 class SensorNorm:
     """Nominal centre and robust scale of each log-feature: ``(K,)`` each (K = 4, or 3 in
-    files from before the detail feature), and the floor added before the logarithm."""
+    files from before the detail feature), the floor added before the logarithm, and where
+    the detail the norm was fitted on is measured."""
 
     floor: FloatArray
     centre: FloatArray
     scale: FloatArray
+    detail_at: DetailAt = "camera"
 
     def score(
         self, curves: npt.NDArray[np.floating], lag: int = 1, detail: FloatArray | None = None
@@ -102,6 +111,7 @@ class SensorNorm:
             "floor": self.floor.tolist(),
             "centre": self.centre.tolist(),
             "scale": self.scale.tolist(),
+            "detail_at": self.detail_at,
         }
 
     @classmethod
@@ -110,6 +120,7 @@ class SensorNorm:
             np.asarray(values["floor"], dtype=np.float64),
             np.asarray(values["centre"], dtype=np.float64),
             np.asarray(values["scale"], dtype=np.float64),
+            "camera" if values.get("detail_at") == "camera" else "input",
         )
 
 
@@ -125,8 +136,8 @@ def _features(curves: list[npt.NDArray[np.floating]], details: Details) -> list[
 
 def fit_norm(curves: list[npt.NDArray[np.floating]], details: Details = None) -> SensorNorm:
     """The nominal statistics of the features of ``curves`` (one ``(F, N)`` array per drive,
-    consecutive curves one monitor step apart) and of ``details`` (one ``(F,)`` image
-    detail per drive; None: the curves' features only).
+    consecutive curves one monitor step apart) and of ``details`` (one ``(F,)`` detail at
+    the camera's size per drive; None: the curves' features only).
 
     The scale has two parts: how much a feature varies within a drive, and how much its
     typical value may move from one drive to the next (lighting, road, camera), as bounded by

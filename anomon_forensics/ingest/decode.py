@@ -255,6 +255,39 @@ class ImageDecoder:
         return cv2.resize(rgb, (width, height), interpolation=interpolation)
 
 
+#: Frames wider than this are measured on every second pixel and row: the detail of a full
+#: HD frame costs several times a 640x480 one's, and skipping pixels (unlike shrinking the
+#: frame) averages none of the noise away.
+DETAIL_MAX_WIDTH = 1280
+
+
+def camera_grey(message: Any, msgtype: str) -> np.ndarray:
+    """The image as ``(H, W)`` uint8 grey at the camera's own size (every second pixel and
+    row of frames wider than :data:`DETAIL_MAX_WIDTH`)."""
+    try:
+        if normalize_type(msgtype) in COMPRESSED_IMAGE_TYPES:
+            data = np.frombuffer(_as_bytes(get_field(message, "data")), dtype=np.uint8)
+            grey = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+            if grey is None:
+                raise ImageError("cannot decode compressed image")
+        else:
+            grey = cv2.cvtColor(raw_to_rgb(message), cv2.COLOR_RGB2GRAY)
+    except cv2.error as err:
+        problem = str(err).strip().splitlines()[-1]
+        raise ImageError(f"cannot convert the image: {problem}") from None
+    return np.ascontiguousarray(grey[::2, ::2]) if grey.shape[1] > DETAIL_MAX_WIDTH else grey
+
+
+def grey_detail(grey: np.ndarray) -> float:
+    """``(H, W)`` uint8 grey -> the mean absolute difference of neighbouring grey levels,
+    across and down (``scoring.images.image_detail`` for one grey frame)."""
+    if grey.shape[0] < 2 or grey.shape[1] < 2:
+        return float("nan")
+    across = cv2.sumElems(cv2.absdiff(grey[:, 1:], grey[:, :-1]))[0] / grey[:, 1:].size
+    down = cv2.sumElems(cv2.absdiff(grey[1:], grey[:-1]))[0] / grey[1:].size
+    return (across + down) / 2.0
+
+
 def steering_value(message: Any, field: str) -> float:
     """The steering value at ``field`` as a float (NaN when it is not a number)."""
     value = get_field(message, field)

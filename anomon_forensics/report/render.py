@@ -21,7 +21,11 @@ import numpy as np
 from anomon_forensics import __version__
 from anomon_forensics.analysis import Analysis
 from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
-from anomon_forensics.detection.channels import SensorChannel, expected_false_alarms
+from anomon_forensics.detection.channels import (
+    SensorChannel,
+    expected_false_alarms,
+    sensor_detail,
+)
 from anomon_forensics.detection.triggers import alarm_runs
 from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
@@ -258,7 +262,7 @@ def write_curves(analysis: Analysis, target: Path) -> None:
             arrays[f"{name}_grid"] = result.grid
             arrays[f"{name}_{key}"] = result.curves
             # The sensor channel's image feature of the frame each score sits on.
-            arrays[f"{name}_detail"] = result.detail
+            arrays[f"{name}_detail"] = sensor_detail(result)
     np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
 
 

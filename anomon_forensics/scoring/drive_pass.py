@@ -26,9 +26,11 @@ from .images import image_detail
 @dataclass
 class MonitorScores:
     """One monitor over one drive: ``curves (F, N)`` over ``grid (N,)``, the best candidate,
-    the deviation of the recorded command from it and the image detail of the frame the
-    score sits on (``scoring.images.image_detail``, for the sensor channel), ``(F,)`` each
-    (NaN: not scored), and the model record they came from."""
+    the deviation of the recorded command from it and the fine detail of the frame the score
+    sits on, for the sensor channel, in the monitor's input image (``detail``,
+    ``scoring.images.image_detail``: what model files calibrated before ``camera_detail``
+    read) and at the camera's own size (``camera_detail``, ``ingest.decode.grey_detail``),
+    ``(F,)`` each (NaN: not scored), and the model record they came from."""
 
     name: str
     grid: npt.NDArray[np.float64]
@@ -36,6 +38,7 @@ class MonitorScores:
     best: npt.NDArray[np.float64]
     deviation: npt.NDArray[np.float64]
     detail: npt.NDArray[np.float64]
+    camera_detail: npt.NDArray[np.float64]
     model: dict[str, Any]
 
     @property
@@ -62,6 +65,7 @@ def _empty(name: str, frames: int, monitor: CfamMonitor | SfamMonitor) -> Monito
         best=np.full(frames, np.nan),
         deviation=np.full(frames, np.nan),
         detail=np.full(frames, np.nan),
+        camera_detail=np.full(frames, np.nan),
         model=monitor.record,
     )
 
@@ -112,9 +116,16 @@ def score_drive(
             carry_images = np.concatenate([images for _, images in before])
     done = 0
     batches = drive.batches(
-        size=sizes[0], batch_size=batch_size, also=sizes[1:], span=(start, stop), blocks=True
+        size=sizes[0],
+        batch_size=batch_size,
+        also=sizes[1:],
+        span=(start, stop),
+        blocks=True,
+        detail=True,
     )
+    camera_detail = np.full(frames, np.nan)  # (F,) of every frame decoded so far
     for batch in batches:
+        camera_detail[batch.index] = batch.detail
         timings["decode"] += time.perf_counter() - clock
         clock = time.perf_counter()
         if cfam is not None:
@@ -126,6 +137,7 @@ def score_drive(
                 np.isfinite(batch.steering), scores.deviation, np.nan
             )
             result.detail[batch.index] = image_detail(batch.images)
+            result.camera_detail[batch.index] = batch.detail
             timings["cfam"] += time.perf_counter() - clock
             clock = time.perf_counter()
         if sfam is not None:
@@ -134,7 +146,7 @@ def score_drive(
                 carry_images = np.zeros((0, *images.shape[1:]), dtype=np.uint8)
             index = np.concatenate([carry_index, batch.index])
             stack = np.concatenate([carry_images, images])
-            _score_sfam(sfam, plan, index, stack, results["sfam"], stride, start)
+            _score_sfam(sfam, plan, index, stack, results["sfam"], stride, start, camera_detail)
             carry_index, carry_images = index[-carry:], stack[-carry:]
             timings["sfam"] += time.perf_counter() - clock
         done += batch.index.size
@@ -152,10 +164,12 @@ def _score_sfam(
     result: MonitorScores,
     stride: int = 1,
     first: int = 0,
+    camera_detail: npt.NDArray[np.float64] | None = None,
 ) -> None:
     """Score every transition ``t -> t+s`` (``s`` = stride) whose frames
     ``t-3s, .., t, t+s`` are all in ``images`` and whose frame ``t+s``, which the score
-    belongs to, is at plan position ``first`` or later."""
+    belongs to, is at plan position ``first`` or later; ``camera_detail (F,)``: every plan
+    frame's detail at the camera's size (NaN where not decoded)."""
     history = sfam.config.history
     offsets = np.arange(-history + 1, 2) * stride
     if index.size <= offsets[-1] - offsets[0]:
@@ -181,3 +195,5 @@ def _score_sfam(
     result.best[target_ids] = scores.best  # type: ignore[attr-defined]
     result.deviation[target_ids] = scores.deviation  # type: ignore[attr-defined]
     result.detail[target_ids] = image_detail(images[window[:, -1]])
+    if camera_detail is not None:
+        result.camera_detail[target_ids] = camera_detail[target_ids]

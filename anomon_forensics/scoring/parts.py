@@ -54,6 +54,7 @@ def cut(scores: dict[str, MonitorScores], span: Span) -> dict[str, MonitorScores
             best=s.best[start:stop].copy(),
             deviation=s.deviation[start:stop].copy(),
             detail=s.detail[start:stop].copy(),
+            camera_detail=s.camera_detail[start:stop].copy(),
             model={},
         )
         for name, s in scores.items()
@@ -81,6 +82,7 @@ def join_parts(
             best=np.concatenate([s.best for _, s in pieces]),
             deviation=np.concatenate([s.deviation for _, s in pieces]),
             detail=np.concatenate([s.detail for _, s in pieces]),
+            camera_detail=np.concatenate([s.camera_detail for _, s in pieces]),
             model=monitor.record,
         )
     return joined

@@ -21,7 +21,7 @@ from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator
 from anomon_forensics.models.checkpoint import check_model_output
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.energy import EnergyScorer, score_curves
-from anomon_forensics.scoring.images import image_detail, images_to_tensor
+from anomon_forensics.scoring.images import images_to_tensor
 
 from .common import (
     held_back_detection,
@@ -300,7 +300,7 @@ def train_cfam(
         options.false_alarms_per_hour,
         step,
         options.window,
-        image_detail(frames.images[trainer.val_index]),
+        frames.camera_detail[trainer.val_index],
         reach=float(grid_values[-1] - grid_values[0]),
     )
     payload = model_payload(

@@ -19,11 +19,14 @@ class FrameSet:
     """Frames of one or more drives in time order per drive.
 
     ``images: (F, H, W, 3)`` uint8 RGB; ``steering``, ``steering_next``: ``(F,)``;
+    ``camera_detail: (F,)`` each frame's fine detail at the camera's size (for the sensor
+    channel's calibration, ``ingest.decode.grey_detail``);
     ``log_index``: ``(F,)`` which input log each frame came from; ``held_back``: ``(F,)`` True
     for the last part of every log (the validation and calibration frames).
     """
 
     images: npt.NDArray[np.uint8]
+    camera_detail: npt.NDArray[np.float64]
     steering: npt.NDArray[np.float64]
     steering_next: npt.NDArray[np.float64]
     stamp_ns: npt.NDArray[np.int64]
@@ -56,6 +59,7 @@ def load_frames(
         k: []
         for k in (
             "images",
+            "camera_detail",
             "steering",
             "steering_next",
             "stamp_ns",
@@ -70,13 +74,16 @@ def load_frames(
         with open_drive(path, drive) as opened:
             plan = opened.plan
             images = np.empty((len(plan), size[1], size[0], 3), dtype=np.uint8)
+            detail = np.full(len(plan), np.nan)
             decoded = np.zeros(len(plan), dtype=bool)
-            for batch in opened.batches(size=size, batch_size=128):
+            for batch in opened.batches(size=size, batch_size=128, detail=True):
                 images[batch.index] = batch.images
+                detail[batch.index] = batch.detail
                 decoded[batch.index] = True
             keep = decoded & np.isfinite(plan.steering)
             position = np.linspace(0.0, 1.0, len(plan), endpoint=False)
             parts["images"].append(images[keep])
+            parts["camera_detail"].append(detail[keep])
             parts["steering"].append(plan.steering[keep])
             parts["steering_next"].append(plan.steering_next[keep])
             parts["stamp_ns"].append(plan.stamp_ns[keep])
@@ -96,6 +103,7 @@ def load_frames(
             )
     frames = FrameSet(
         images=np.concatenate(parts["images"]),
+        camera_detail=np.concatenate(parts["camera_detail"]),
         steering=np.concatenate(parts["steering"]),
         steering_next=np.concatenate(parts["steering_next"]),
         stamp_ns=np.concatenate(parts["stamp_ns"]),

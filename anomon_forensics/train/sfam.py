@@ -36,7 +36,7 @@ from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
 from anomon_forensics.scoring.dssim import DssimScorer
 from anomon_forensics.scoring.energy import score_curves
-from anomon_forensics.scoring.images import image_detail, images_to_tensor
+from anomon_forensics.scoring.images import images_to_tensor
 from anomon_forensics.scoring.ssim import dssim
 
 from .common import (
@@ -364,7 +364,7 @@ def train_sfam(
         step,
         options.window,
         # Each score sits on the frame it predicts, one stride after its end.
-        image_detail(frames.images[held["ends"][at_stride] + options.stride]),
+        frames.camera_detail[held["ends"][at_stride] + options.stride],
         reach=float(held["grid"][-1] - held["grid"][0]),
     )
     payload = model_payload(
