@@ -25,6 +25,7 @@ def channel(name: str, deviation: np.ndarray, rule: TriggerRule = EVERY_FRAME) -
         best=best,
         deviation=deviation,
         detail=np.full(deviation.size, np.nan),
+        camera_detail=np.full(deviation.size, np.nan),
         model={},
         rule=rule,
     )
