@@ -347,6 +347,7 @@ class Drive:
         span: tuple[int, int] | None = None,
         blocks: bool = False,
         detail: bool = False,
+        detail_from: int = 0,
     ) -> Iterator[FrameBatch]:
         """Second pass: the planned frames decoded to ``size = (width, height)`` RGB.
 
@@ -361,7 +362,9 @@ class Drive:
         the plan that starts at a block meets the very batches a pass over all of it does.
         With ``detail``, each frame's fine detail is measured on the message decoded once more
         at the camera's own size (``batch.detail``): shrinking a frame to a monitor's size
-        averages pixel noise away.
+        averages pixel noise away. Frames before plan position ``detail_from`` are not
+        measured (NaN), so a pass that needs the detail of a part pays for that part's second
+        decode only.
         """
         plan = self.plan
         wanted = None if only is None else {int(i) for i in only}
@@ -385,7 +388,7 @@ class Drive:
                 decoded = self.reader.decode(message)
                 for target, buffer in buffers.items():
                     buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
-                if detail:
+                if detail and position >= detail_from:
                     details[len(picked)] = grey_detail(camera_grey(decoded, msgtype))
                 picked.append(position)
             except (ImageError, DecodeError, KeyError, ValueError):

@@ -8,6 +8,7 @@ import torch
 from conftest import WINDY
 from pytorch_msssim import ssim as reference_ssim
 
+from anomon_forensics.drive import open_drive
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig, hard_sigmoid
 from anomon_forensics.models.sfam_critic import FrameCritic
@@ -122,6 +123,20 @@ def test_sequences_stay_inside_one_drive_without_gaps(nominal_drive: Path) -> No
     ends = sequence_ends(frames)
     assert not np.isin(np.arange(49, 53), ends).any()  # windows t-3..t+1 across it
     assert np.isin([48, 53], ends).all()
+
+
+def test_only_held_back_frames_have_their_camera_detail_measured(nominal_drive: Path) -> None:
+    """Calibration reads the detail of held-back frames only, so only they pay for the second
+    decode; there it is the detail a full pass measures."""
+    frames = load_frames([nominal_drive], (24, 16))
+    assert np.isfinite(frames.camera_detail[frames.held_back]).all()
+    assert np.isnan(frames.camera_detail[~frames.held_back]).all()
+    with open_drive(nominal_drive) as drive:
+        full = np.concatenate([b.detail for b in drive.batches((24, 16), 64, detail=True)])
+    np.testing.assert_array_equal(frames.camera_detail[frames.held_back], full[frames.held_back])
+    plain = load_frames([nominal_drive], (24, 16), camera_detail=False)
+    assert np.isnan(plain.camera_detail).all()
+    np.testing.assert_array_equal(plain.images, frames.images)
 
 
 def test_a_short_stage_one_lowers_the_loss(nominal_drive: Path) -> None:

@@ -72,7 +72,7 @@ def train_motion(
     if options.stride < 1:
         raise UsageError("--stride must be at least 1")
     check_model_output(out)
-    frames = load_frames(paths, SIZE, options.held_back_fraction, drive)
+    frames = load_frames(paths, SIZE, options.held_back_fraction, drive, camera_detail=False)
     shifts = _drive_shifts(frames.images, frames.log_index, options.stride)
     ok = np.isfinite(shifts) & np.isfinite(frames.steering)
     fit = ok & ~frames.held_back

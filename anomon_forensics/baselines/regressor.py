@@ -141,7 +141,9 @@ def train_regressor(
     if options.epochs < 1:
         raise UsageError("--epochs must be at least 1")
     check_model_output(out)
-    frames = load_frames(paths, (SIZE, SIZE), options.held_back_fraction, drive)
+    frames = load_frames(
+        paths, (SIZE, SIZE), options.held_back_fraction, drive, camera_detail=False
+    )
     trainer = RegressorTrainer(frames, options)
     run_epochs(trainer, "regressor", options.epochs, out, frames, options)
     model, scale, held, history = trainer.model, trainer.scale, trainer.held, trainer.history

@@ -19,8 +19,9 @@ class FrameSet:
     """Frames of one or more drives in time order per drive.
 
     ``images: (F, H, W, 3)`` uint8 RGB; ``steering``, ``steering_next``: ``(F,)``;
-    ``camera_detail: (F,)`` each frame's fine detail at the camera's size (for the sensor
-    channel's calibration, ``ingest.decode.grey_detail``);
+    ``camera_detail: (F,)`` each held-back frame's fine detail at the camera's size (for the
+    sensor channel's calibration, ``ingest.decode.grey_detail``; NaN on training frames, and
+    on every frame where it was not asked for);
     ``log_index``: ``(F,)`` which input log each frame came from; ``held_back``: ``(F,)`` True
     for the last part of every log (the validation and calibration frames).
     """
@@ -45,11 +46,13 @@ def load_frames(
     size: tuple[int, int],
     held_back_fraction: float = 0.2,
     drive: DriveOptions | None = None,
+    camera_detail: bool = True,
 ) -> FrameSet:
     """Decode every aligned frame of ``paths`` at ``size = (width, height)``.
 
     Frames without a command are dropped. The last ``held_back_fraction`` of each drive (by
-    time) is marked held back, so validation never sees frames next to training ones.
+    time) is marked held back, so validation never sees frames next to training ones. With
+    ``camera_detail``, the held-back frames' detail is measured (only calibration reads it).
     """
     if not paths:
         raise UsageError("give at least one log to train on")
@@ -73,22 +76,27 @@ def load_frames(
     for index, path in enumerate(paths):
         with open_drive(path, drive) as opened:
             plan = opened.plan
+            position = np.linspace(0.0, 1.0, len(plan), endpoint=False)
+            held_back = position >= 1.0 - held_back_fraction
+            first_held = int(np.argmax(held_back)) if held_back.any() else len(plan)
             images = np.empty((len(plan), size[1], size[0], 3), dtype=np.uint8)
             detail = np.full(len(plan), np.nan)
             decoded = np.zeros(len(plan), dtype=bool)
-            for batch in opened.batches(size=size, batch_size=128, detail=True):
+            batches = opened.batches(
+                size=size, batch_size=128, detail=camera_detail, detail_from=first_held
+            )
+            for batch in batches:
                 images[batch.index] = batch.images
                 detail[batch.index] = batch.detail
                 decoded[batch.index] = True
             keep = decoded & np.isfinite(plan.steering)
-            position = np.linspace(0.0, 1.0, len(plan), endpoint=False)
             parts["images"].append(images[keep])
             parts["camera_detail"].append(detail[keep])
             parts["steering"].append(plan.steering[keep])
             parts["steering_next"].append(plan.steering_next[keep])
             parts["stamp_ns"].append(plan.stamp_ns[keep])
             parts["log_index"].append(np.full(int(keep.sum()), index, dtype=np.int64))
-            parts["held_back"].append(position[keep] >= 1.0 - held_back_fraction)
+            parts["held_back"].append(held_back[keep])
             parts["after_gap"].append(plan.after_gap[keep])
             intervals.append(plan.quality.median_frame_interval_ns)
             logs.append(
