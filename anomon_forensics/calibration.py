@@ -24,6 +24,7 @@ from .detection.calibrate import (
     resolution_floor,
     stored_estimate,
 )
+from .detection.coverage import beyond_range
 from .drive import DriveOptions
 from .errors import UsageError
 from .evaluation.labels import read_truth, truth_path
@@ -36,9 +37,14 @@ _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = tuple(REGISTRY)
 #: A drive's deviations ``(F,)``, curves ``(F, N)`` and image detail at the camera's size
-#: ``(F,)`` (None for the baselines), and their frame interval.
+#: ``(F,)`` (None for the baselines), their frame interval, and the seconds it steers beyond
+#: the monitor's training range (``detection.coverage``; None for the baselines).
 Scored = tuple[
-    npt.NDArray[np.float64], npt.NDArray[np.float32] | None, npt.NDArray[np.float64] | None, int
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float32] | None,
+    npt.NDArray[np.float64] | None,
+    int,
+    float | None,
 ]
 
 
@@ -62,13 +68,15 @@ def scorer(
         def monitor(log: Path) -> Scored:
             analysis = analyze_drive(log, cfam, sfam, options)
             result = analysis.monitors[kind]
-            return result.deviation, result.curves, result.camera_detail, analysis.frame_interval_ns
+            interval = analysis.frame_interval_ns
+            beyond = int(beyond_range(analysis.plan.steering, record).sum()) * interval / 1e9
+            return result.deviation, result.curves, result.camera_detail, interval, beyond
 
         return monitor
     baseline = from_record(record, path=path)
 
     def rival(log: Path) -> Scored:
-        return baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns
+        return baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns, None
 
     return rival
 
@@ -107,7 +115,10 @@ def recalibrate(
         scored = int(np.isfinite(drives[-1][0]).sum())
         frames += scored
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
-        echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored")
+        beyond = drives[-1][4]
+        # Beyond the training range a monitor's curves extrapolate; its level is set there too.
+        note = f"; {beyond:.1f} s steer beyond the range it was trained on" if beyond else ""
+        echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored{note}")
     if not frames:
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
     detection = detection_for(record, drives, false_alarms_per_hour, window)

@@ -29,6 +29,7 @@ import numpy as np
 from .analysis import Analysis, AnalyzeOptions
 from .ci_outputs import DriveResult
 from .detection.channels import DetectionOptions, check_rule_name, deviation_channel, sensor_channel
+from .detection.coverage import coverage_warnings, mark_incidents
 from .detection.incidents import find_incidents
 from .drive import Drive, DriveOptions, FramePlan, open_drive
 from .errors import ForensicsError, UsageError
@@ -159,6 +160,10 @@ def analyze_drive(
         }
         analysis.sensor = sensor_channel(scores, detection, interval, stride)
         analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)
+        mark_incidents(analysis.incidents, analysis.monitors, plan.steering)
+        analysis.warnings.extend(
+            coverage_warnings(path, analysis.monitors, plan.steering, interval)
+        )
         first = int(plan.stamp_ns[0]) if len(plan) else 0
         analysis.known_faults, analysis.known_faults_source = _known_faults(path, first)
         if evidence:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,9 @@ class Incident:
     end_s: float
     peak_deviation: float
     peak_by_monitor: dict[str, float]
+    #: Per monitor, the share of the incident's frames that steer beyond the range it was
+    #: trained on (``coverage.py``; only monitors with any).
+    beyond_training_range: dict[str, float] = field(default_factory=dict)
 
     @property
     def frames(self) -> int:
@@ -46,6 +49,9 @@ class Incident:
             "peak_deviation": round(self.peak_deviation, 6),
             "peak_deviation_by_monitor": {k: round(v, 6) for k, v in self.peak_by_monitor.items()},
             "frames": self.frames,
+            "beyond_training_range": {
+                k: round(v, 4) for k, v in self.beyond_training_range.items()
+            },
         }
 
 

@@ -26,6 +26,7 @@ from anomon_forensics.detection.channels import (
     expected_false_alarms,
     sensor_detail,
 )
+from anomon_forensics.detection.coverage import beyond_range
 from anomon_forensics.detection.triggers import alarm_runs
 from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
@@ -247,6 +248,10 @@ def write_frames_csv(analysis: Analysis, target: Path) -> None:
         found = channels.get(name)
         columns[f"{name}_trigger"] = 0 if found is None else found.trigger.astype(int)
     columns["log_time_ns"] = plan.log_ns  # the recorder's time, to find the frame in the log
+    for name in ("cfam", "sfam"):
+        result = analysis.monitors.get(name)
+        beyond = None if result is None else beyond_range(plan.steering, result.model)
+        columns[f"{name}_beyond_range"] = 0 if beyond is None else beyond.astype(int)
     pd.DataFrame(columns).to_csv(target, index=False, float_format="%.6g")
 
 
