@@ -18,7 +18,9 @@ For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
    baseline, false alarms per hour of all channels together (measured, and as ``calibrate``
    predicted them), and what catching every fault of a kind costs in false alarms per hour
    at the highest level of the channel's own rule that does (``evaluation/frontier.py``):
-   whether a miss is the score's or the calibration's.
+   whether a miss is the score's or the calibration's; and how many of CFAM's and SFAM's
+   false alarms lie mostly where the drive steers beyond the monitor's training range
+   (``detection/coverage.py``), where its curves extrapolate.
 
 Writes the table to ``bench/results.md`` (its "Generalisation" section) and every figure to
 ``bench/results/generalisation.json``, after each variant so a partial run keeps its results.
@@ -38,6 +40,8 @@ from typing import Any
 
 import torch
 
+from anomon_forensics.detection.coverage import beyond_range
+from anomon_forensics.drive import open_drive
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.simulate.scenarios import SCENARIOS
 
@@ -202,8 +206,28 @@ def collect(vehicle: str, measured_at: str) -> dict[str, Any]:
             for c in CHANNELS
             if f"{c} (k-of-n)" in nominal
         },
+        # Alarms most of whose frames steer beyond the monitor's training range, where its
+        # curves extrapolate.
+        "false_alarms_beyond_range": beyond_range_alarms(evaluation, models),
         "classes": classes,
     }
+
+
+def beyond_range_alarms(evaluation: dict[str, Any], models: Path) -> int:
+    """CFAM's and SFAM's false alarms most of whose frames steer beyond the monitor's training
+    range (``detection.coverage``), from each alarm's drive and the monitor's model file."""
+    records = {k: torch.load(models / f"{k}.pt", weights_only=True) for k in ("cfam", "sfam")}
+    count = 0
+    for row in evaluation["false_alarms"]:
+        if row["monitor"] not in records:
+            continue
+        with open_drive(Path(row["drive"])) as drive:
+            plan = drive.plan
+        seconds = (plan.stamp_ns - plan.stamp_ns[0]) / 1e9
+        inside = (seconds >= row["start_s"] - 1e-6) & (seconds <= row["end_s"] + 1e-6)
+        beyond = beyond_range(plan.steering[inside], records[row["monitor"]])
+        count += int(beyond.mean() >= 0.5)
+    return count
 
 
 def commit() -> str:
@@ -216,6 +240,10 @@ def commit() -> str:
 
 def _n(value: Any, digits: int = 2) -> str:
     return "-" if value is None or value != value else f"{value:.{digits}f}"
+
+
+def _count(value: int | None) -> str:
+    return "-" if value is None else str(value)
 
 
 def markdown(figures: list[dict[str, Any]]) -> str:
@@ -234,8 +262,9 @@ def markdown(figures: list[dict[str, Any]]) -> str:
         "driving, a large figure that no placement of the rule can.",
         "",
         "| vehicle | code | train CFAM + SFAM (min) | unseen nominal (h) "
-        "| false alarms (all channels) | per hour | predicted per hour | k-of-n false alarms |",
-        "|---|---|---|---|---|---|---|---|",
+        "| false alarms (all channels) | per hour | predicted per hour | k-of-n false alarms "
+        "| CFAM and SFAM alarms mostly beyond the trained range |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for f in figures:
         train = (f["train_seconds"]["cfam"] + f["train_seconds"]["sfam"]) / 60
@@ -252,7 +281,8 @@ def markdown(figures: list[dict[str, Any]]) -> str:
             f"| {f['vehicle']} | {f.get('commit', 'before 67f8997')} | {train:.1f} "
             f"| {f['unseen_nominal_hours']:.2f} "
             f"| {f['false_alarms']} ({per_channel}) | {_n(f['false_alarms_per_hour'], 1)} "
-            f"| {_n(f['predicted_per_hour'], 1)} | {kofn_text} |"
+            f"| {_n(f['predicted_per_hour'], 1)} | {kofn_text} "
+            f"| {_count(f.get('false_alarms_beyond_range'))} |"
         )
     lines += [
         "",

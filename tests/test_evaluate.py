@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -218,6 +219,8 @@ def test_evaluate_writes_the_tables_and_prints_them(setup: dict[str, Path], tmp_
         assert all(
             0 <= float(r["start_s"]) <= float(r["fired_s"]) <= float(r["end_s"]) for r in mine
         )
+        if n["monitor"] in ("cfam", "sfam"):  # the monitors know their training range
+            assert all(0 <= float(r["beyond_training_range"]) <= 1 for r in mine)
     # The last row counts the report's incidents: what analyze shows for the same drive.
     result = runner.invoke(
         app,
@@ -350,14 +353,21 @@ def test_false_alarms_are_listed_where_their_evidence_began_and_the_trigger_fire
     score[12] = 2.5  # over the level again before it rested: the same alarm, to frame 12
     score[20] = 5.0  # a second alarm at frame 20, over the level until 22 (4, 3, 2)
     stamp_ns = np.arange(30, dtype=np.int64) * 100_000_000 + 7 * 10**9  # 10 Hz
-    nominal = ScoredDrive(
-        Path("n.mcap"), "nominal", [], stamp_ns, {"cfam": ChannelScores.of(score, rule)}
-    )
+    beyond = np.zeros(30, dtype=bool)
+    beyond[5:8] = True  # 3 of the first alarm's 8 frames steer beyond the training range
+    scored = replace(ChannelScores.of(score, rule), beyond=beyond)
+    nominal = ScoredDrive(Path("n.mcap"), "nominal", [], stamp_ns, {"cfam": scored})
     faulty = ScoredDrive(
         Path("f.mcap"), "late-right", [], stamp_ns, {"cfam": ChannelScores.of(score, rule)}
     )
     rows = false_alarm_rows(EvaluationSet([nominal, faulty], ["cfam"]))
     assert rows == [
-        FalseAlarmRow("cfam", "n.mcap", 0.5, 0.6, 1.2, 2.5),
-        FalseAlarmRow("cfam", "n.mcap", 2.0, 2.0, 2.2, 5.0),
+        FalseAlarmRow("cfam", "n.mcap", 0.5, 0.6, 1.2, 2.5, 0.375),
+        FalseAlarmRow("cfam", "n.mcap", 2.0, 2.0, 2.2, 5.0, 0.0),
     ]
+    # Without the training range (the sensor channel, a baseline) the share is unknown.
+    plain = ScoredDrive(
+        Path("n.mcap"), "nominal", [], stamp_ns, {"cfam": ChannelScores.of(score, rule)}
+    )
+    unknown = false_alarm_rows(EvaluationSet([plain], ["cfam"]))
+    assert all(np.isnan(r.beyond_training_range) for r in unknown)

@@ -8,7 +8,7 @@ again and their scores are placed on the analysis frames by stamp.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from anomon_forensics.analysis import Analysis, AnalyzeOptions
 from anomon_forensics.detection.channels import Channel, DeviationChannel, paper_rule_channels
+from anomon_forensics.detection.coverage import beyond_range
 from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 from anomon_forensics.errors import UsageError
 from anomon_forensics.monitors import Baseline, trigger
@@ -44,6 +45,9 @@ class ChannelScores:
     trigger: npt.NDArray[np.bool_]
     runs: list[tuple[int, int]]
     rule: TriggerRule | None = None
+    #: ``(F,)`` frames that steer beyond the monitor's training range (``detection.coverage``;
+    #: None for the sensor channel and the baselines).
+    beyond: npt.NDArray[np.bool_] | None = None
 
     @property
     def alarms(self) -> int:
@@ -188,7 +192,10 @@ def channel_scores(analysis: Analysis) -> dict[str, ChannelScores]:
     again = paper_rule_channels(channels, analysis.frame_interval_ns)
     out = {}
     for name, channel in channels.items():
-        out[name] = ChannelScores.of_channel(channel)
+        beyond = None
+        if isinstance(channel, DeviationChannel):
+            beyond = beyond_range(analysis.plan.steering, channel.model)
+        out[name] = replace(ChannelScores.of_channel(channel), beyond=beyond)
         if name in again:
-            out[name + KOFN_SUFFIX] = ChannelScores.of_channel(again[name])
+            out[name + KOFN_SUFFIX] = replace(ChannelScores.of_channel(again[name]), beyond=beyond)
     return out

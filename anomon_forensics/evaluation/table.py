@@ -94,6 +94,9 @@ class FalseAlarmRow:
     end_s: float
     #: The largest deviation inside the alarm (in the channel's own units).
     peak_deviation: float
+    #: Share of the alarm's frames that steer beyond the monitor's training range (NaN for
+    #: the sensor channel and the baselines): where its curves extrapolate.
+    beyond_training_range: float = float("nan")
 
 
 #: Which monitor's scenarios each baseline is measured on.
@@ -229,6 +232,8 @@ def false_alarm_rows(evaluation: EvaluationSet) -> list[FalseAlarmRow]:
             for first, last in scores.runs:
                 inside = scores.deviation[first : last + 1]
                 peak = float(np.nanmax(inside)) if np.isfinite(inside).any() else float("nan")
+                beyond = scores.beyond
+                share = float("nan") if beyond is None else float(beyond[first : last + 1].mean())
                 rows.append(
                     FalseAlarmRow(
                         monitor=monitor,
@@ -237,6 +242,7 @@ def false_alarm_rows(evaluation: EvaluationSet) -> list[FalseAlarmRow]:
                         fired_s=round(float(seconds[scores.fired_at((first, last))]), 3),
                         end_s=round(float(seconds[last]), 3),
                         peak_deviation=peak,
+                        beyond_training_range=share,
                     )
                 )
     return rows
