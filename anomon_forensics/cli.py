@@ -486,6 +486,14 @@ def train_sfam_command(
             "--history-noise", help="Share of sequences trained with random past commands."
         ),
     ] = 1.0,
+    init: Annotated[
+        Path | None,
+        typer.Option(
+            "--init",
+            help="Start from this SFAM model's weights (`shipped`: the demo's) instead of "
+            "random ones.",
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
@@ -515,6 +523,7 @@ def train_sfam_command(
             sequences_per_epoch=sequences_per_epoch,
             ranking=ranking,
             history_noise=history_noise,
+            init=str(_model_path(init, "sfam") or ""),
             seed=seed,
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,

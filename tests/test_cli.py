@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
+from anomon_forensics.shipped import CFAM as SHIPPED_CFAM
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 runner = CliRunner()
@@ -55,6 +56,32 @@ def one_line_error(code: int, err: str, *needles: str) -> None:
     assert "Traceback" not in err
     for needle in needles:
         assert needle in lines[0]
+
+
+def test_train_sfam_refuses_a_wrong_init_before_reading_the_logs(
+    logs: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "sfam.pt"
+    cfam = str(SHIPPED_CFAM)
+    code, _, err = run("train", "sfam", str(logs["mcap"]), "--out", str(out), "--init", cfam)
+    one_line_error(code, err, "cfam.pt", "a cfam model, not a sfam model")
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(b"not a log")
+    code, _, err = run("train", "sfam", str(damaged), "--out", str(out), "--init", cfam)
+    one_line_error(code, err, "a cfam model, not a sfam model")  # the log is not read yet
+    code, _, err = run(
+        "train",
+        "sfam",
+        str(logs["mcap"]),
+        "--out",
+        str(out),
+        "--init",
+        "shipped",
+        "--preset",
+        "small",
+    )
+    one_line_error(code, err, "--init", "choose the same --preset")
+    assert not out.exists()
 
 
 def test_missing_path(tmp_path: Path) -> None:

@@ -9,7 +9,8 @@ from conftest import WINDY
 from pytorch_msssim import ssim as reference_ssim
 
 from anomon_forensics.drive import open_drive
-from anomon_forensics.models.checkpoint import load_model
+from anomon_forensics.errors import UsageError
+from anomon_forensics.models.checkpoint import ModelFileError, load_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig, hard_sigmoid
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.scoring.dssim import (
@@ -19,6 +20,8 @@ from anomon_forensics.scoring.dssim import (
     naive_predictions,
 )
 from anomon_forensics.scoring.ssim import dssim, ssim
+from anomon_forensics.shipped import CFAM as SHIPPED_CFAM
+from anomon_forensics.shipped import SFAM as SHIPPED_SFAM
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.data import load_frames
 from anomon_forensics.train.sfam import SfamTrainer, SfamTrainOptions, sequence_ends, train_sfam
@@ -230,3 +233,33 @@ def test_a_stalled_stage_one_moves_on_to_the_adversarial_stage(nominal_drive: Pa
     without_stage_two.epoch = 3
     assert not without_stage_two.next_stage()
     assert without_stage_two.epoch == 3
+
+
+def test_a_run_can_start_from_another_models_weights(nominal_drive: Path, tmp_path: Path) -> None:
+    """``init`` loads a model file's predictor before the first step: with a learning rate
+    of 0 nothing moves them, so the written model holds them unchanged, and the first epoch's
+    held-back figures are those of the model it started from."""
+    first = tmp_path / "first.pt"
+    quick = {"preset": "small", "batch_size": 8, "sequences_per_epoch": 32, "quiet": True}
+    train_sfam([nominal_drive], first, SfamTrainOptions(epochs=1, adversarial_epochs=0, **quick))
+    started = load_model(first, "sfam")
+    out = tmp_path / "tuned.pt"
+    options = SfamTrainOptions(epochs=1, adversarial_epochs=0, lr=0.0, init=str(first), **quick)
+    train_sfam([nominal_drive], out, options)
+    tuned = load_model(out, "sfam")
+    for name, value in started["state_dict"].items():
+        torch.testing.assert_close(tuned["state_dict"][name], value, rtol=0, atol=0)
+    assert tuned["provenance"]["options"]["init"] == str(first)
+    cold = SfamTrainer(load_frames([nominal_drive], (24, 16)), SfamTrainOptions(**quick))
+    assert any(
+        not torch.equal(cold.model.state_dict()[name], value)
+        for name, value in started["state_dict"].items()
+    )
+
+
+def test_init_refuses_a_network_of_other_sizes(nominal_drive: Path, tmp_path: Path) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    with pytest.raises(UsageError, match="not the one trained here"):
+        SfamTrainer(frames, SfamTrainOptions(preset="small", init=str(SHIPPED_SFAM), quiet=True))
+    with pytest.raises(ModelFileError, match="not a sfam model"):
+        SfamTrainer(frames, SfamTrainOptions(preset="small", init=str(SHIPPED_CFAM), quiet=True))

@@ -30,7 +30,7 @@ from torch import Tensor
 
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import check_model_output
+from anomon_forensics.models.checkpoint import check_model_output, load_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
@@ -78,6 +78,9 @@ class SfamTrainOptions(TrainOptions):
     #: Share of training sequences whose past commands are replaced by random ones (with the
     #: recorded ones, the ranking is won by agreeing with the past commands).
     history_noise: float = 1.0
+    #: An SFAM model file whose predictor weights the run starts from (fine-tuning another
+    #: vehicle's monitor); empty: random weights.
+    init: str = ""
 
 
 def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.NDArray[np.int64]:
@@ -92,6 +95,21 @@ def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.ND
     return candidates[same_log & no_gap & finite].astype(np.int64)
 
 
+def initial_weights(path: Path, config: SfamConfig) -> dict[str, Tensor]:
+    """The predictor weights of the SFAM model file ``path``, refused unless its network has
+    ``config``'s sizes."""
+    record = load_model(path, "sfam")
+    theirs = SfamConfig.from_dict(dict(record["config"]))
+    if theirs != config:
+        raise UsageError(
+            f"--init {path}: its network ({theirs.width}x{theirs.height}, channels "
+            f"{list(theirs.channels)}) is not the one trained here ({config.width}x"
+            f"{config.height}, channels {list(config.channels)}); choose the same --preset"
+        )
+    weights: dict[str, Tensor] = record["state_dict"]
+    return weights
+
+
 class SfamTrainer:
     def __init__(self, frames: FrameSet, options: SfamTrainOptions) -> None:
         self.frames = frames
@@ -102,7 +120,10 @@ class SfamTrainer:
         torch.manual_seed(options.seed)
         # Each rank draws its own noise (rank 0: a one-process run's).
         self.rng = torch.Generator().manual_seed(options.seed + self.ranks.rank)
-        self.model = PredNet(self.config).to(self.device)
+        self.model = PredNet(self.config)
+        if options.init:
+            self.model.load_state_dict(initial_weights(Path(options.init), self.config))
+        self.model = self.model.to(self.device)
         # What stage-1 steps run through: the loss around the predictor, its gradients
         # averaged over the ranks when distributed (``distributed.py``).
         self.loss_step = self.ranks.wrap(
@@ -343,6 +364,8 @@ def train_sfam(
         )
     config = SfamConfig.preset(options.preset)
     check_model_output(out)
+    if options.init:  # refused before the logs are read, not after
+        initial_weights(Path(options.init), config)
     frames = load_frames(paths, (config.width, config.height), options.held_back_fraction, drive)
     if options.stride == 0:  # one step of about STEP_S, whatever the camera's rate
         options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
