@@ -98,7 +98,8 @@ def timeline(
         line, dots = (
             ("CUSUM reference", "adds evidence") if evidence else ("threshold", "anomalous")
         )
-        axis.plot(t_s, deviation, color="tab:blue", lw=0.9, label="deviation")
+        score = "score" if name == "SENSOR" else "deviation"
+        axis.plot(t_s, deviation, color="tab:blue", lw=0.9, label=score)
         axis.axhline(threshold, color="tab:red", ls="--", lw=1, label=line)
         over = np.nan_to_num(deviation, nan=0.0) > threshold
         axis.plot(t_s[over], deviation[over], ".", color="red", ms=3, label=dots)
@@ -117,8 +118,8 @@ def timeline(
         if name == "SENSOR":
             axis.set_ylabel("sensor score")
             axis.set_title(
-                "sensor health: the curves' fit, flatness and change against nominal driving "
-                "(threshold 1)",
+                "sensor health: the curves' fit, flatness and change and the image's fine "
+                "detail, against nominal driving",
                 fontsize=9,
                 loc="left",
             )
