@@ -10,7 +10,7 @@ from pytorch_msssim import ssim as reference_ssim
 
 from anomon_forensics.drive import open_drive
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import ModelFileError, load_model
+from anomon_forensics.models.checkpoint import ModelFileError, load_model, save_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig, hard_sigmoid
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.scoring.dssim import (
@@ -25,6 +25,9 @@ from anomon_forensics.shipped import SFAM as SHIPPED_SFAM
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.data import load_frames
 from anomon_forensics.train.sfam import SfamTrainer, SfamTrainOptions, sequence_ends, train_sfam
+
+#: The keys save_model adds to every model file.
+HEADER = ("format", "version", "kind")
 
 
 def test_paper_prednet_layout() -> None:
@@ -263,3 +266,9 @@ def test_init_refuses_a_network_of_other_sizes(nominal_drive: Path, tmp_path: Pa
         SfamTrainer(frames, SfamTrainOptions(preset="small", init=str(SHIPPED_SFAM), quiet=True))
     with pytest.raises(ModelFileError, match="not a sfam model"):
         SfamTrainer(frames, SfamTrainOptions(preset="small", init=str(SHIPPED_CFAM), quiet=True))
+    record = load_model(SHIPPED_SFAM, "sfam")
+    record["state_dict"].pop(next(iter(record["state_dict"])))
+    damaged = tmp_path / "damaged.pt"
+    save_model(damaged, "sfam", {k: v for k, v in record.items() if k not in HEADER})
+    with pytest.raises(ModelFileError, match="its weights do not fit its network"):
+        SfamTrainer(frames, SfamTrainOptions(preset="fast", init=str(damaged), quiet=True))
