@@ -270,5 +270,5 @@ def test_init_refuses_a_network_of_other_sizes(nominal_drive: Path, tmp_path: Pa
     record["state_dict"].pop(next(iter(record["state_dict"])))
     damaged = tmp_path / "damaged.pt"
     save_model(damaged, "sfam", {k: v for k, v in record.items() if k not in HEADER})
-    with pytest.raises(ModelFileError, match="its weights do not fit its network"):
+    with pytest.raises(ModelFileError, match="damaged or incomplete model file"):
         SfamTrainer(frames, SfamTrainOptions(preset="fast", init=str(damaged), quiet=True))

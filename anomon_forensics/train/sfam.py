@@ -30,10 +30,11 @@ from torch import Tensor
 
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.errors import UsageError
-from anomon_forensics.models.checkpoint import ModelFileError, check_model_output, load_model
+from anomon_forensics.models.checkpoint import check_model_output, load_model
 from anomon_forensics.models.sfam import PredNet, SfamConfig
 from anomon_forensics.models.sfam_critic import FrameCritic
 from anomon_forensics.models.steering import SteeringScale
+from anomon_forensics.monitors import from_record
 from anomon_forensics.scoring.dssim import DssimScorer
 from anomon_forensics.scoring.energy import score_curves
 from anomon_forensics.scoring.images import images_to_tensor
@@ -96,25 +97,17 @@ def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.ND
 
 
 def initial_weights(path: Path, config: SfamConfig) -> dict[str, Tensor]:
-    """The predictor weights of the SFAM model file ``path``, refused unless its network has
-    ``config``'s sizes and the weights fit it."""
-    record = load_model(path, "sfam")
-    try:
-        theirs = SfamConfig.from_dict(dict(record["config"]))
-    except (KeyError, TypeError, ValueError):
-        raise ModelFileError(path, "its network's sizes cannot be read") from None
-    if theirs != config:
+    """The predictor weights of the SFAM model file ``path``, refused unless the file is a
+    whole monitor (``monitors.from_record``) whose network has ``config``'s sizes."""
+    theirs: PredNet = from_record(load_model(path, "sfam"), path=path).model
+    if theirs.config != config:
         raise UsageError(
-            f"--init {path}: its network ({theirs.width}x{theirs.height}, channels "
-            f"{list(theirs.channels)}) is not the one trained here ({config.width}x"
-            f"{config.height}, channels {list(config.channels)}); choose the same --preset"
+            f"--init {path}: its network ({theirs.config.width}x{theirs.config.height}, "
+            f"channels {list(theirs.config.channels)}) is not the one trained here "
+            f"({config.width}x{config.height}, channels {list(config.channels)}); choose the "
+            "same --preset"
         )
-    weights: dict[str, Tensor] = record.get("state_dict", {})
-    try:
-        PredNet(config).load_state_dict(weights)
-    except (RuntimeError, TypeError, AttributeError):
-        raise ModelFileError(path, "its weights do not fit its network") from None
-    return weights
+    return theirs.state_dict()
 
 
 class SfamTrainer:
