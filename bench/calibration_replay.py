@@ -28,7 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,8 @@ from anomon_forensics.pipeline import analyze_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
+from sfam_pooling import pooled_deviation  # noqa: E402
+
 CACHE = ROOT / "bench" / "_data" / "replay"
 #: The fault class each channel is meant to catch.
 OWN_CLASS = {"cfam": "controller", "sfam": "system", "sensor": "sensor"}
@@ -57,10 +59,13 @@ OWN_CLASS = {"cfam": "controller", "sfam": "system", "sensor": "sensor"}
 @dataclass
 class Drive:
     """One monitor's scores of one drive: ``deviation``, ``detail``, ``stamp_ns`` ``(F,)``,
-    ``curves (F, N)``, its frame interval, SFAM's step in frames, and the truth's faults."""
+    ``curves (F, N)`` over ``grid (N,)``, the ``recorded (F,)`` command each score compares,
+    its frame interval, SFAM's step in frames, and the truth's faults."""
 
     deviation: npt.NDArray[np.float64]
     curves: npt.NDArray[np.float32]
+    grid: npt.NDArray[np.float64]
+    recorded: npt.NDArray[np.float64]
     detail: npt.NDArray[np.float64]
     stamp_ns: npt.NDArray[np.int64]
     interval_ns: int
@@ -69,24 +74,25 @@ class Drive:
 
 
 def vehicle_sets(
-    vehicle: str, nominal_minutes: float
+    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...] = ("cfam", "sfam")
 ) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
-    """The vehicle's model files, calibration drives and evaluation drives (None: the
-    variant has no trained models yet)."""
+    """The vehicle's model files of ``monitors``, calibration drives and evaluation drives
+    (None: the variant has no trained models yet)."""
     if vehicle == "shipped":
         from evaluation import evaluation_set
 
         from anomon_forensics.shipped import CFAM, SFAM, calibration_drives
 
+        shipped = {"cfam": CFAM, "sfam": SFAM}
         return (
-            {"cfam": CFAM, "sfam": SFAM},
+            {k: shipped[k] for k in monitors},
             calibration_drives(ROOT / "bench" / "_data" / "shipped"),
             (evaluation_set()),
         )
     import generalisation
 
     folder = generalisation.DATA / vehicle
-    models = {k: folder / "models" / f"{k}.pt" for k in ("cfam", "sfam")}
+    models = {k: folder / "models" / f"{k}.pt" for k in monitors}
     models = {k: p for k, p in models.items() if p.is_file()}
     if not models:
         return None
@@ -103,6 +109,8 @@ def _score(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[st
         out[name] = Drive(
             result.deviation,
             result.curves,
+            result.grid,
+            analysis.plan.steering,
             result.camera_detail,
             analysis.plan.stamp_ns,
             analysis.frame_interval_ns,
@@ -118,18 +126,22 @@ def _save(path: Path, drive: Drive) -> None:
         path,
         deviation=drive.deviation,
         curves=drive.curves,
+        grid=drive.grid,
+        recorded=drive.recorded,
         detail=drive.detail,
         stamp_ns=drive.stamp_ns,
         meta=np.array(json.dumps([drive.interval_ns, drive.lag, drive.faults])),
     )
 
 
-def _load(path: Path) -> Drive:
+def load_cached(path: Path) -> Drive:
     with np.load(path) as data:
         interval, lag, faults = json.loads(str(data["meta"]))
         return Drive(
             data["deviation"],
             data["curves"],
+            data["grid"],
+            data["recorded"],
             data["detail"],
             data["stamp_ns"],
             interval,
@@ -139,12 +151,12 @@ def _load(path: Path) -> Drive:
 
 
 def scored(
-    vehicle: str, nominal_minutes: float
+    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...] = ("cfam", "sfam")
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
     """Per monitor: its record and its calibration drives' scores (each scored alone, as
     ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
     as ``evaluate`` does). Cached."""
-    sets = vehicle_sets(vehicle, nominal_minutes)
+    sets = vehicle_sets(vehicle, nominal_minutes, monitors)
     if sets is None:
         return None
     paths, calibration, evaluation = sets
@@ -157,15 +169,17 @@ def scored(
             cache = folder / "calibration" / name / f"{log.stem}.npz"
             if not cache.is_file():
                 _save(cache, _score(log, {name: loaded[name]}, (name,))[name])
-            monitors[name]["calibration"].append(_load(cache))
+            monitors[name]["calibration"].append(load_cached(cache))
     unseen: dict[str, list[Drive]] = {k: [] for k in records}
     for log in evaluation:
-        caches = {k: folder / "evaluation" / k / f"{log.stem}.npz" for k in records}
+        # A monitor scored alone reads the log at its own frame interval: kept apart.
+        together = "evaluation" if len(records) > 1 else f"evaluation-{next(iter(records))}-alone"
+        caches = {k: folder / together / k / f"{log.stem}.npz" for k in records}
         if not all(c.is_file() for c in caches.values()):
             for name, drive in _score(log, loaded, tuple(records)).items():
                 _save(caches[name], drive)
         for name, cache in caches.items():
-            unseen[name].append(_load(cache))
+            unseen[name].append(load_cached(cache))
         print(f"  scored {log.name}", file=sys.stderr, flush=True)
     return monitors, unseen
 
@@ -208,12 +222,32 @@ def _outcomes(
     }
 
 
-def replay(vehicle: str, per_hour: float, nominal_minutes: float) -> list[dict[str, Any]]:
-    found = scored(vehicle, nominal_minutes)
+def pooled(drive: Drive, seconds: float) -> Drive:
+    """The drive with its deviation from its curves pooled over the last ``seconds``
+    (``scoring.pooling``; 0: as scored)."""
+    if seconds <= 0:
+        return drive
+    window = max(1, round(seconds * 1e9 / drive.interval_ns))
+    deviation = pooled_deviation(drive.curves, drive.grid, drive.recorded, window)
+    return replace(drive, deviation=np.where(np.isfinite(drive.deviation), deviation, np.nan))
+
+
+def replay(
+    vehicle: str,
+    per_hour: float,
+    nominal_minutes: float,
+    sfam_pooling_s: float = 0.0,
+    monitors: tuple[str, ...] = ("cfam", "sfam"),
+) -> list[dict[str, Any]]:
+    found = scored(vehicle, nominal_minutes, monitors)
     if found is None:
         print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
         return []
     monitors, unseen = found
+    if "sfam" in monitors and sfam_pooling_s > 0:
+        part = monitors["sfam"]
+        part["calibration"] = [pooled(d, sfam_pooling_s) for d in part["calibration"]]
+        unseen["sfam"] = [pooled(d, sfam_pooling_s) for d in unseen["sfam"]]
     from anomon_forensics.detection.sensor import SensorNorm
 
     rows = []
@@ -293,9 +327,21 @@ def main() -> None:
     )
     parser.add_argument("--false-alarms-per-hour", type=float, default=1.0)
     parser.add_argument("--nominal-minutes", type=float, default=16.0)
+    parser.add_argument(
+        "--sfam-pooling-s",
+        type=float,
+        nargs="+",
+        default=[0.0],
+        help="pool SFAM's curves over this many seconds before its deviation (each in turn)",
+    )
+    parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
     args = parser.parse_args()
-    for vehicle in args.vehicles:
-        rows = replay(vehicle, args.false_alarms_per_hour, args.nominal_minutes)
+    monitors = tuple(args.monitors)
+    for vehicle, seconds in ((v, s) for v in args.vehicles for s in args.sfam_pooling_s):
+        per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
+        rows = replay(vehicle, per_hour, minutes, seconds, monitors)
+        if len(args.sfam_pooling_s) > 1 or seconds > 0:
+            print(f"{vehicle}: SFAM curves pooled over {seconds:g} s", flush=True)
         for row in rows:
             latency = row["median_latency_s"]
             low, high = row["interval"]

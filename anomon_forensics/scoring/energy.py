@@ -73,7 +73,7 @@ def curve_minimum(
 ) -> npt.NDArray[np.float64]:
     """The minimum of each curve ``(F, N)`` over an equally spaced ``grid: (N,)``, refined
     between grid points by the parabola through the lowest sample and its neighbours (at the
-    ends of the grid, the end point)."""
+    ends of the grid, or next to a value that is not finite, the grid point)."""
     values = np.asarray(curves, dtype=np.float64)
     index = np.argmin(values, axis=1)
     best = grid[index].astype(np.float64)
@@ -82,10 +82,12 @@ def curve_minimum(
         rows = np.flatnonzero(inner)
         k = index[inner]
         left, mid, right = values[rows, k - 1], values[rows, k], values[rows, k + 1]
-        curvature = left - 2 * mid + right
-        shift = np.where(
-            curvature > 0, 0.5 * (left - right) / np.where(curvature > 0, curvature, 1), 0
-        )
+        # A neighbour that is not finite (no sample there) leaves the grid point as it is.
+        with np.errstate(invalid="ignore"):
+            bends = np.isfinite(left) & np.isfinite(right) & (left - 2 * mid + right > 0)
+        left, right = np.where(bends, left, 0.0), np.where(bends, right, 0.0)
+        curvature = np.where(bends, left - 2 * mid + right, 1.0)
+        shift = np.where(bends, 0.5 * (left - right) / curvature, 0)
         best[rows] += np.clip(shift, -0.5, 0.5) * (grid[1] - grid[0])
     return best
 
