@@ -111,3 +111,46 @@ def test_a_long_logs_timeline_is_wider_to_keep_its_detail() -> None:
     assert timeline_width_in(14.0) == 11.0
     assert timeline_width_in(600.0) == 20.0  # 30 s per inch
     assert timeline_width_in(3600.0) == 80.0  # capped
+
+
+@pytest.mark.parametrize("layout", ["fixed", "constrained"])
+def test_incident_figures_leave_room_for_every_label(layout: str) -> None:
+    """Each axes with its titles, ticks and labels lies inside the figure, clear of the others."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from anomon_forensics.report import plots
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(6)]
+    grid = np.linspace(-0.35, 0.35, 15)
+    curves = np.stack([(grid - 0.05 * i) ** 2 for i in range(6)])
+    titles = [f"t={10 + i:.2f} s" for i in range(6)]
+    figures = [
+        plots.frame_strip(frames, titles, layout=layout),
+        plots.frame_strip(frames, titles, rows=2, layout=layout),
+        plots.curve_strip(frames, curves, grid, [0.0] * 6, titles, "DSSIM", layout=layout),
+        plots.prediction_pairs(frames, frames, titles, layout=layout),
+    ]
+    for figure in figures:
+        canvas = FigureCanvasAgg(figure)
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        whole = figure.bbox
+        boxes = [axis.get_tightbbox(renderer) for axis in figure.axes]
+        for box in boxes:
+            assert whole.x0 - 1 <= box.x0
+            assert box.x1 <= whole.x1 + 1
+            assert whole.y0 - 1 <= box.y0
+            assert box.y1 <= whole.y1 + 1
+        for i, first in enumerate(boxes):
+            for second in boxes[i + 1 :]:
+                overlap_x = min(first.x1, second.x1) - max(first.x0, second.x0)
+                overlap_y = min(first.y1, second.y1) - max(first.y0, second.y0)
+                assert overlap_x <= 1 or overlap_y <= 1
+
+
+def test_an_unknown_layout_is_refused() -> None:
+    from anomon_forensics.report import plots
+
+    with pytest.raises(ValueError, match="layout must be one of"):
+        plots.frame_strip([np.zeros((4, 4, 3), dtype=np.uint8)], ["t"], layout="tight")

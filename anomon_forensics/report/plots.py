@@ -10,7 +10,50 @@ matplotlib.use("Agg")
 
 import numpy as np
 import numpy.typing as npt
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+
+#: How the incident figures are laid out: margins fixed in inches (``fixed``), or matplotlib's
+#: constrained layout, which measures every tick label first and takes most of a report's
+#: time (``constrained``; ``bench/report_figures.py`` compares the two).
+LAYOUTS = ("fixed", "constrained")
+
+
+def _grid(
+    figure: Figure,
+    rows: int,
+    columns: int,
+    layout: str,
+    margins_in: tuple[float, float, float, float],
+    gaps_in: tuple[float, float],
+    height_ratios: Sequence[float] | None = None,
+) -> npt.NDArray[np.object_]:
+    """``(rows, columns)`` axes. ``fixed``: ``margins_in`` (left, right, bottom, top) and
+    ``gaps_in`` (between columns, between rows), in inches, room for what is drawn there."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, not {layout!r}")
+    if layout == "constrained":
+        figure.set_layout_engine("constrained")
+        return figure.subplots(rows, columns, squeeze=False, height_ratios=height_ratios)
+    width, height = figure.get_size_inches()
+    left, right, bottom, top = margins_in
+    across, down = gaps_in
+    cell_width = (width - left - right - across * (columns - 1)) / columns
+    cell_height = (height - bottom - top - down * (rows - 1)) / rows
+    return figure.subplots(
+        rows,
+        columns,
+        squeeze=False,
+        height_ratios=height_ratios,
+        gridspec_kw={
+            "left": left / width,
+            "right": 1 - right / width,
+            "bottom": bottom / height,
+            "top": 1 - top / height,
+            "wspace": across / cell_width,
+            "hspace": down / cell_height,
+        },
+    )
 
 
 def curve_strip(
@@ -20,14 +63,16 @@ def curve_strip(
     recorded: Sequence[float],
     titles: Sequence[str],
     ylabel: str = "energy",
+    layout: str = "fixed",
 ) -> Figure:
     """Frames on top, each frame's curve below it with the recorded command as a red dot.
 
     Paper Figs. 5-6 (CFAM energy) and 8-9 (SFAM DSSIM). ``curves: (K, N)`` over ``grid: (N,)``.
     """
     count = len(images)
-    figure = Figure(figsize=(2.3 * count, 4.2), layout="constrained")
-    axes = figure.subplots(2, count, squeeze=False, height_ratios=[1, 1.15])
+    figure = Figure(figsize=(2.3 * count, 4.2))
+    # Room for the y tick labels left of every curve, the x label below, a title on top.
+    axes = _grid(figure, 2, count, layout, (0.55, 0.1, 0.42, 0.22), (0.5, 0.2), [1, 1.15])
     for column in range(count):
         top, bottom = axes[0][column], axes[1][column]
         top.imshow(images[column])
@@ -134,13 +179,17 @@ def timeline(
 
 
 def frame_strip(
-    images: Sequence[npt.NDArray[np.uint8]], titles: Sequence[str], rows: int = 1
+    images: Sequence[npt.NDArray[np.uint8]],
+    titles: Sequence[str],
+    rows: int = 1,
+    layout: str = "fixed",
 ) -> Figure:
     """Frames side by side with a caption each (``rows`` rows)."""
     count = len(images)
     columns = int(np.ceil(count / rows))
-    figure = Figure(figsize=(2.1 * columns, 1.9 * rows), layout="constrained")
-    axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False)).ravel()
+    figure = Figure(figsize=(2.1 * columns, 1.9 * rows))
+    grid = _grid(figure, rows, columns, layout, (0.05, 0.05, 0.05, 0.22), (0.1, 0.27))
+    axes: list[Axes] = list(grid.ravel())
     for axis in axes:
         axis.set_axis_off()
     for axis, image, title in zip(axes, images, titles, strict=False):
@@ -153,12 +202,13 @@ def prediction_pairs(
     real: Sequence[npt.NDArray[np.uint8]],
     predicted: Sequence[npt.NDArray[np.uint8]],
     titles: Sequence[str],
+    layout: str = "fixed",
 ) -> Figure:
     """Real next frames (top) over the frames SFAM predicted under the recorded command
     (bottom), paper Fig. 7."""
     count = len(real)
-    figure = Figure(figsize=(2.1 * count, 3.6), layout="constrained")
-    axes = figure.subplots(2, count, squeeze=False)
+    figure = Figure(figsize=(2.1 * count, 3.6))
+    axes = _grid(figure, 2, count, layout, (0.05, 0.05, 0.05, 0.22), (0.1, 0.27))
     for column in range(count):
         for row, (images, label) in enumerate(((real, "real"), (predicted, "predicted"))):
             axis = axes[row][column]
