@@ -1,4 +1,4 @@
-"""One incident's figures laid out with fixed margins (the report's) against matplotlib's
+"""The report's figures laid out with fixed margins (the report's) against matplotlib's
 constrained layout.
 
     python bench/report_figures.py [--rounds 5]
@@ -7,7 +7,9 @@ Renders the figures the report writes for one incident (``report/render.py``): t
 strip, CFAM's and SFAM's curve strips and the real-vs-predicted pairs, each with
 :data:`anomon_forensics.evidence.STRIP_FRAMES` frames at the report's display size, to PNG in
 memory at the report's 100 dpi. Both layouts alternate in rounds in the same process; prints
-milliseconds per incident of each (the median over rounds) and their ratio.
+milliseconds per incident of each (the median over rounds) and their ratio; then the same for
+the timeline every report holds, of a 120 s drive at 20 Hz with both monitors and the sensor
+channel.
 """
 
 from __future__ import annotations
@@ -42,23 +44,41 @@ def render_incident(layout: str, rng: np.random.Generator) -> None:
         figure.savefig(io.BytesIO(), dpi=100)
 
 
+def render_timeline(layout: str, rng: np.random.Generator) -> None:
+    """The timeline of a 120 s drive at 20 Hz, saved as the report saves it."""
+    t_s = np.arange(2400) / 20.0
+    steering = 0.2 * np.sin(t_s / 7)
+    rows = []
+    for name in ("CFAM", "SFAM", "SENSOR"):
+        score = rng.gamma(2.0, 0.02, t_s.size)
+        rows.append((name, score, 0.1, score > 0.12))
+    figure = plots.timeline(
+        t_s, steering, rows, [(40.0, 44.0)], [True] * 3, [(39.0, 45.0, "late-right")], layout
+    )
+    figure.savefig(io.BytesIO(), dpi=100)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
     rng = np.random.default_rng(0)
-    render_incident("fixed", rng)  # fonts and caches warmed before timing
-    seconds: dict[str, list[float]] = {layout: [] for layout in plots.LAYOUTS}
-    for _ in range(args.rounds):
-        for layout in plots.LAYOUTS:
-            started = time.perf_counter()
-            render_incident(layout, rng)
-            seconds[layout].append(time.perf_counter() - started)
-    medians = {layout: float(np.median(times)) for layout, times in seconds.items()}
-    for layout, median in medians.items():
-        print(f"{layout:12} {1000 * median:7.0f} ms per incident ({STRIP_FRAMES} frames a figure)")
-    ratio = medians["constrained"] / medians["fixed"]
-    print(f"fixed margins are {ratio:.2f}x faster than constrained layout")
+    for what, render in (
+        (f"incident ({STRIP_FRAMES} frames a figure)", render_incident),
+        ("timeline (120 s, 3 channels)", render_timeline),
+    ):
+        render("fixed", rng)  # fonts and caches warmed before timing
+        seconds: dict[str, list[float]] = {layout: [] for layout in plots.LAYOUTS}
+        for _ in range(args.rounds):
+            for layout in plots.LAYOUTS:
+                started = time.perf_counter()
+                render(layout, rng)
+                seconds[layout].append(time.perf_counter() - started)
+        medians = {layout: float(np.median(times)) for layout, times in seconds.items()}
+        for layout, median in medians.items():
+            print(f"{layout:12} {1000 * median:7.0f} ms per {what}")
+        ratio = medians["constrained"] / medians["fixed"]
+        print(f"fixed margins are {ratio:.2f}x faster than constrained layout", flush=True)
 
 
 if __name__ == "__main__":

@@ -115,7 +115,8 @@ def test_a_long_logs_timeline_is_wider_to_keep_its_detail() -> None:
 
 @pytest.mark.parametrize("layout", ["fixed", "constrained"])
 def test_incident_figures_leave_room_for_every_label(layout: str) -> None:
-    """Each axes with its titles, ticks and labels lies inside the figure, clear of the others."""
+    """Each axes with its titles, ticks, labels and legend lies inside the figure, clear of the
+    others."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from anomon_forensics.report import plots
@@ -131,6 +132,11 @@ def test_incident_figures_leave_room_for_every_label(layout: str) -> None:
         plots.curve_strip(frames, curves, grid, [0.0] * 6, titles, "DSSIM", layout=layout),
         plots.prediction_pairs(frames, frames, titles, layout=layout),
     ]
+    t_s = np.arange(600) / 20.0
+    score = rng.gamma(2.0, 0.02, t_s.size)
+    rows = [(name, score, 0.1, score > 0.12) for name in ("CFAM", "SFAM", "SENSOR")]
+    known = [(9.0, 12.0, "late-right")]
+    figures.append(plots.timeline(t_s, t_s / 100, rows, [(10.0, 11.0)], [True] * 3, known, layout))
     for figure in figures:
         canvas = FigureCanvasAgg(figure)
         canvas.draw()

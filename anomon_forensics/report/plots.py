@@ -13,7 +13,7 @@ import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-#: How the incident figures are laid out: margins fixed in inches (``fixed``), or matplotlib's
+#: How the report's figures are laid out: margins fixed in inches (``fixed``), or matplotlib's
 #: constrained layout, which measures every tick label first and takes most of a report's
 #: time (``constrained``; ``bench/report_figures.py`` compares the two).
 LAYOUTS = ("fixed", "constrained")
@@ -27,6 +27,7 @@ def _grid(
     margins_in: tuple[float, float, float, float],
     gaps_in: tuple[float, float],
     height_ratios: Sequence[float] | None = None,
+    sharex: bool = False,
 ) -> npt.NDArray[np.object_]:
     """``(rows, columns)`` axes. ``fixed``: ``margins_in`` (left, right, bottom, top) and
     ``gaps_in`` (between columns, between rows), in inches, room for what is drawn there."""
@@ -34,7 +35,9 @@ def _grid(
         raise ValueError(f"layout must be one of {LAYOUTS}, not {layout!r}")
     if layout == "constrained":
         figure.set_layout_engine("constrained")
-        return figure.subplots(rows, columns, squeeze=False, height_ratios=height_ratios)
+        return figure.subplots(
+            rows, columns, squeeze=False, height_ratios=height_ratios, sharex=sharex
+        )
     width, height = figure.get_size_inches()
     left, right, bottom, top = margins_in
     across, down = gaps_in
@@ -45,6 +48,7 @@ def _grid(
         columns,
         squeeze=False,
         height_ratios=height_ratios,
+        sharex=sharex,
         gridspec_kw={
             "left": left / width,
             "right": 1 - right / width,
@@ -109,6 +113,7 @@ def timeline(
     incidents: Sequence[tuple[float, float]] = (),
     cusum: Sequence[bool] = (),
     known: Sequence[tuple[float, float, str]] = (),
+    layout: str = "fixed",
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
@@ -117,8 +122,9 @@ def timeline(
     (start, end, kind) of the faults a truth or labels file records, hatched on every row."""
     rows = 1 + len(monitors)
     span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
-    figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows), layout="constrained")
-    axes = figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows))
+    # Room for the y labels on the left, the x label below, a title above every row.
+    axes = _grid(figure, rows, 1, layout, (0.8, 0.15, 0.5, 0.3), (0, 0.35), sharex=True)[:, 0]
     axes[0].plot(t_s, steering, color="black", lw=1)
     axes[0].set_ylabel("steering")
     axes[0].set_title("recorded steering command", fontsize=9, loc="left")
