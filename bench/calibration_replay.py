@@ -100,7 +100,7 @@ def vehicle_sets(
     return models, sets["calibration"], sets["evaluation"]
 
 
-def _score(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[str, Drive]:
+def score_log(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[str, Drive]:
     analysis = analyze_drive(log, models.get("cfam"), models.get("sfam"), AnalyzeOptions())
     truth = read_truth(log)["fault_intervals"]
     out = {}
@@ -120,7 +120,7 @@ def _score(log: Path, models: dict[str, Any], names: tuple[str, ...]) -> dict[st
     return out
 
 
-def _save(path: Path, drive: Drive) -> None:
+def save_cached(path: Path, drive: Drive) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(
         path,
@@ -168,7 +168,7 @@ def scored(
         for log in calibration:
             cache = folder / "calibration" / name / f"{log.stem}.npz"
             if not cache.is_file():
-                _save(cache, _score(log, {name: loaded[name]}, (name,))[name])
+                save_cached(cache, score_log(log, {name: loaded[name]}, (name,))[name])
             monitors[name]["calibration"].append(load_cached(cache))
     unseen: dict[str, list[Drive]] = {k: [] for k in records}
     for log in evaluation:
@@ -176,8 +176,8 @@ def scored(
         together = "evaluation" if len(records) > 1 else f"evaluation-{next(iter(records))}-alone"
         caches = {k: folder / together / k / f"{log.stem}.npz" for k in records}
         if not all(c.is_file() for c in caches.values()):
-            for name, drive in _score(log, loaded, tuple(records)).items():
-                _save(caches[name], drive)
+            for name, drive in score_log(log, loaded, tuple(records)).items():
+                save_cached(caches[name], drive)
         for name, cache in caches.items():
             unseen[name].append(load_cached(cache))
         print(f"  scored {log.name}", file=sys.stderr, flush=True)

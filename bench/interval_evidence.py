@@ -21,13 +21,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import numpy.typing as npt
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import calibration_replay
 from evaluation import evaluation_set
 
 from anomon_forensics.detection.calibrate import stored_rule
+from anomon_forensics.evaluation.metrics import alarm_onsets
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.monitors import from_record
 from anomon_forensics.shipped import CFAM, SFAM
@@ -49,15 +49,10 @@ def nominal_drives(together: bool) -> list[calibration_replay.Drive]:
         if not all(c.is_file() for c in caches.values()):
             if not loaded:
                 loaded = {k: from_record(load_model(p, (k,)), "cpu", p) for k, p in kinds.items()}
-            for name, drive in calibration_replay._score(log, loaded, tuple(kinds)).items():
-                calibration_replay._save(caches[name], drive)
+            for name, drive in calibration_replay.score_log(log, loaded, tuple(kinds)).items():
+                calibration_replay.save_cached(caches[name], drive)
         out.append(calibration_replay.load_cached(caches["sfam"]))
     return out
-
-
-def onsets(reached: npt.NDArray[np.bool_]) -> int:
-    """How many runs of True ``reached`` holds."""
-    return int(np.sum(reached[1:] & ~reached[:-1]) + bool(reached[:1].any()))
 
 
 def main() -> None:
@@ -76,7 +71,7 @@ def main() -> None:
             evidence = applied.statistic(drive.deviation)
             highest = max(highest, float(np.nanmax(evidence)))
             for share in SHARES:
-                counts[share] += onsets(evidence >= share * rule.level)
+                counts[share] += alarm_onsets(evidence >= share * rule.level)
         label = "beside CFAM" if together else "alone       "
         reach = ", ".join(
             f"{share:g} of the level {counts[share] / hours:5.1f}/h" for share in SHARES

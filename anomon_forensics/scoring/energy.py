@@ -84,10 +84,9 @@ def curve_minimum(
         left, mid, right = values[rows, k - 1], values[rows, k], values[rows, k + 1]
         # A neighbour that is not finite (no sample there) leaves the grid point as it is.
         with np.errstate(invalid="ignore"):
-            bends = np.isfinite(left) & np.isfinite(right) & (left - 2 * mid + right > 0)
-        left, right = np.where(bends, left, 0.0), np.where(bends, right, 0.0)
-        curvature = np.where(bends, left - 2 * mid + right, 1.0)
-        shift = np.where(bends, 0.5 * (left - right) / curvature, 0)
+            curvature = left - 2 * mid + right
+            bends = np.isfinite(curvature) & (curvature > 0)
+            shift = np.where(bends, 0.5 * (left - right) / np.where(bends, curvature, 1), 0)
         best[rows] += np.clip(shift, -0.5, 0.5) * (grid[1] - grid[0])
     return best
 
