@@ -15,4 +15,5 @@ fi
 ruff check .
 ruff format --check .
 mypy
-python -m pytest -q --durations=20 "$@"
+# Two processes, a test file each at a time (its module fixtures are built once).
+python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadfile --durations=20 "$@"

@@ -1,11 +1,19 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Each of the test processes runs its torch work on one thread: two workers on two cores,
+    # not four threads fighting over them.
+    import torch
+
+    torch.set_num_threads(1)
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 sys.path.insert(0, str(FIXTURES))
