@@ -159,6 +159,25 @@ def test_a_short_stage_one_lowers_the_loss(nominal_drive: Path) -> None:
     assert after < before - 0.05
 
 
+def test_calibration_scores_only_the_sequences_at_the_models_interval(nominal_drive: Path) -> None:
+    """The held-back pass that calibration reads gives, sequence for sequence, the curves a pass
+    over every held-back sequence gives there, and nothing in between."""
+    frames = load_frames([nominal_drive, nominal_drive], (24, 16))
+    trainer = SfamTrainer(frames, SfamTrainOptions(preset="small", stride=3, quiet=True))
+    chosen = trainer.calibration_ends()
+    assert np.isin(chosen, trainer.val_ends).all()
+    for log in (0, 1):  # every third held-back sequence of each drive
+        inside = chosen[frames.log_index[chosen] == log]
+        assert inside.size > 4
+        assert set(np.diff(inside)) == {3}
+    every = trainer.held_back_curves()
+    kept = np.isin(every["ends"], chosen)
+    subset = trainer.held_back_curves(ends=chosen)
+    np.testing.assert_array_equal(subset["ends"], chosen)
+    for key in ("curves", "copy_last", "predicted", "recorded", "log_index"):
+        np.testing.assert_allclose(subset[key], every[key][kept], rtol=0, atol=1e-5)
+
+
 def test_stage_two_runs_and_the_critic_has_k_plus_one_outputs(nominal_drive: Path) -> None:
     frames = load_frames([nominal_drive], (24, 16))
     trainer = SfamTrainer(frames, SfamTrainOptions(preset="small", batch_size=4, quiet=True))

@@ -281,17 +281,24 @@ class SfamTrainer:
             count = min(count, self.options.sequences_per_epoch)
         return max(1, int(np.ceil(count / self.options.batch_size)))
 
+    def calibration_ends(self) -> npt.NDArray[np.int64]:
+        """The held-back sequences at the model's own interval, as analyze reads a log with
+        SFAM alone: every stride-th held-back transition (counted from the first)."""
+        ends = self.val_ends
+        return ends[(ends - ends[0]) % self.options.stride == 0]
+
     @torch.inference_mode()
-    def held_back_curves(self, limit: int | None = None) -> dict[str, np.ndarray]:
-        """DSSIM curves ``(V, M)`` of held-back sequences, and the copy-last-frame baseline."""
+    def held_back_curves(
+        self, limit: int | None = None, ends: npt.NDArray[np.int64] | None = None
+    ) -> dict[str, np.ndarray]:
+        """DSSIM curves ``(V, M)`` of held-back sequences (``ends``, or every held-back one;
+        ``limit``: about that many of them, evenly spaced), and the copy-last-frame baseline."""
         self.model.eval()
         grid, grid_values = self.scale.grid(self.options.grid_size)
         scorer = DssimScorer(self.model, grid)
-        ends = (
-            self.val_ends
-            if limit is None
-            else self.val_ends[:: max(1, self.val_ends.size // limit)]
-        )
+        ends = self.val_ends if ends is None else ends
+        if limit is not None:
+            ends = ends[:: max(1, ends.size // limit)]
         curves, copy, recorded_dssim, recorded = [], [], [], []
         for start in range(0, ends.size, 32):
             chunk = ends[start : start + 32]
@@ -372,22 +379,21 @@ def train_sfam(
     trainer = SfamTrainer(frames, options)
     total = options.epochs + options.adversarial_epochs
     run_epochs(trainer, "sfam", total, out, frames, options, trainer.ranks)
-    held = trainer.held_back_curves()
+    # Calibrated, and its quality measured, at the model's own interval only: the curves in
+    # between would cost stride-1 times as much and are never read.
+    held = trainer.held_back_curves(ends=trainer.calibration_ends())
     scores = score_curves(held["curves"], held["grid"], held["recorded"])
     step = float(held["grid"][1] - held["grid"][0])  # a curve's resolution: no threshold under it
-    # Calibrate at the model's own interval, as analyze reads a log with SFAM alone: every
-    # stride-th held-back transition of each log.
-    at_stride = (held["ends"] - held["ends"][0]) % options.stride == 0
     detection = held_back_detection(
-        held["log_index"][at_stride],
-        scores.deviation[at_stride],
-        held["curves"][at_stride],
+        held["log_index"],
+        scores.deviation,
+        held["curves"],
         frames.frame_interval_ns * options.stride,
         options.false_alarms_per_hour,
         step,
         options.window,
         # Each score sits on the frame it predicts, one stride after its end.
-        frames.camera_detail[held["ends"][at_stride] + options.stride],
+        frames.camera_detail[held["ends"] + options.stride],
         reach=float(held["grid"][-1] - held["grid"][0]),
     )
     payload = model_payload(
