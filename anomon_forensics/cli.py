@@ -392,6 +392,10 @@ def train_cfam_command(
             "more often; 0 (the default) draws every frame once per epoch.",
         ),
     ] = 0.0,
+    frames_per_epoch: Annotated[
+        int,
+        typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
+    ] = 0,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -415,6 +419,7 @@ def train_cfam_command(
             min_epochs=min_epochs,
             grid_size=grid_size,
             balance=steering_balance,
+            frames_per_epoch=frames_per_epoch,
         )
         try:
             payload = train_cfam(

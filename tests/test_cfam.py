@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import pickle
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 import torch
 from conftest import WINDY
 
+from anomon_forensics.errors import UsageError
 from anomon_forensics.models.cfam import CfamConfig, Discriminator, Generator, ImageTower
 from anomon_forensics.models.checkpoint import ModelFileError, load_model, save_model
 from anomon_forensics.scoring.energy import (
@@ -158,6 +160,36 @@ def test_training_resumes_from_its_checkpoint(nominal_drive: Path, tmp_path: Pat
     assert payload["provenance"]["epochs"] == 2
     assert len(payload["provenance"]["history"]) == 2
     assert payload["provenance"]["history"][0] == trainer.history[0]
+
+
+def test_an_epoch_of_fewer_frames_draws_that_many_distinct_ones(
+    nominal_drive: Path, tmp_path: Path
+) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    options = CfamTrainOptions(preset="small", batch_size=32, frames_per_epoch=96, quiet=True)
+    trainer = CfamTrainer(frames, options)
+    assert trainer.train_index.size > 2 * 96
+    assert trainer.batches_per_epoch() == 3
+    drawn: list[np.ndarray] = []
+    batch = trainer._batch
+
+    def recording(index: np.ndarray, train: bool = False) -> tuple[torch.Tensor, ...]:
+        if train:
+            drawn.append(index)
+        return batch(index, train=train)
+
+    trainer._batch = recording  # type: ignore[method-assign]
+    from anomon_forensics.train.progress import TrainingProgress
+
+    with TrainingProgress("cfam", 1, 1, quiet=True) as bar:
+        trainer.run_epoch(bar)
+    assert [len(index) for index in drawn] == [32, 32, 32]
+    assert np.unique(np.concatenate(drawn)).size == 96
+    assert np.isin(np.concatenate(drawn), trainer.train_index).all()
+    whole = CfamTrainer(frames, replace(options, frames_per_epoch=0))
+    assert whole.batches_per_epoch() == int(np.ceil(trainer.train_index.size / 32))
+    with pytest.raises(UsageError, match="--frames-per-epoch"):
+        train_cfam([nominal_drive], tmp_path / "c.pt", replace(options, frames_per_epoch=-1))
 
 
 class Sneaky:

@@ -48,6 +48,10 @@ class CfamTrainOptions(TrainOptions):
     #: ``count(command's bin)^-balance`` (``sampling.py``; off: it raised false alarms on
     #: unseen drives, ``bench/steering_balance.py``).
     balance: float = 0.0
+    #: Train on this many randomly drawn frames per epoch (0: every training frame), so an
+    #: epoch's time does not grow with the camera's rate: at 30 Hz neighbouring frames are
+    #: near copies of each other.
+    frames_per_epoch: int = 0
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -172,6 +176,8 @@ class CfamTrainer(SingleStage):
             np.random.default_rng(self.options.seed + self.epoch),
             self.options.balance,
         )
+        if self.options.frames_per_epoch:
+            order = order[: self.options.frames_per_epoch]
         size = self.options.batch_size
         totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
         batches = 0
@@ -201,7 +207,10 @@ class CfamTrainer(SingleStage):
         restore_best(self.best, self.discriminator)
 
     def batches_per_epoch(self) -> int:
-        return max(1, int(np.ceil(self.train_index.size / self.options.batch_size)))
+        count = self.train_index.size
+        if self.options.frames_per_epoch:
+            count = min(count, self.options.frames_per_epoch)
+        return max(1, int(np.ceil(count / self.options.batch_size)))
 
     @torch.inference_mode()
     def held_back_curves(self) -> tuple[np.ndarray, np.ndarray]:
@@ -283,6 +292,8 @@ def train_cfam(
         raise UsageError("the steering grid needs at least 2 candidates")
     if not options.balance >= 0:
         raise UsageError("--steering-balance must be 0 or more")
+    if options.frames_per_epoch < 0:
+        raise UsageError("--frames-per-epoch must be 0 (every frame) or more")
     config = CfamConfig.preset(options.preset)
     size = (config.image_size, config.image_size)
     check_model_output(out)
