@@ -49,8 +49,8 @@ class CfamTrainOptions(TrainOptions):
     #: unseen drives, ``bench/steering_balance.py``).
     balance: float = 0.0
     #: Train on this many randomly drawn frames per epoch (0: every training frame), so an
-    #: epoch's time does not grow with the camera's rate: at 30 Hz neighbouring frames are
-    #: near copies of each other.
+    #: epoch's time does not grow with the camera's rate (off: the fewer steps trained a
+    #: worse monitor on the shuttle and the van, ``bench/results.md``).
     frames_per_epoch: int = 0
 
 
