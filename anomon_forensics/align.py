@@ -24,7 +24,7 @@ def median_interval(stamps: Int64Array) -> int:
     """Median positive difference between consecutive stamps (0 when there is none)."""
     steps = np.diff(np.asarray(stamps, dtype=np.int64))
     steps = steps[steps > 0]
-    return int(np.median(steps)) if steps.size else 0
+    return int(np.median(steps.astype(np.float64))) if steps.size else 0
 
 
 def default_max_age(command_ns: Int64Array) -> int:

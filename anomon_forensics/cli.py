@@ -396,6 +396,14 @@ def train_cfam_command(
         int,
         typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
     ] = 0,
+    mirror: Annotated[
+        bool,
+        typer.Option(
+            "--mirror/--no-mirror",
+            help="Train on half the frames mirrored left to right with the command negated "
+            "(for a centred camera whose recorded zero steers straight).",
+        ),
+    ] = False,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -420,6 +428,7 @@ def train_cfam_command(
             grid_size=grid_size,
             balance=steering_balance,
             frames_per_epoch=frames_per_epoch,
+            mirror=mirror,
         )
         try:
             payload = train_cfam(

@@ -22,6 +22,7 @@ from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import (
     CfamTrainer,
     CfamTrainOptions,
+    mirrored,
     naive_train_step,
     train_cfam,
 )
@@ -190,6 +191,41 @@ def test_an_epoch_of_fewer_frames_draws_that_many_distinct_ones(
     assert whole.batches_per_epoch() == int(np.ceil(trainer.train_index.size / 32))
     with pytest.raises(UsageError, match="--frames-per-epoch"):
         train_cfam([nominal_drive], tmp_path / "c.pt", replace(options, frames_per_epoch=-1))
+
+
+def test_mirroring_flips_a_random_half_and_negates_their_commands() -> None:
+    images = torch.rand(400, 3, 8, 8)
+    steering = np.linspace(-0.3, 0.5, 400)
+    flipped, commands = mirrored(images, steering, torch.Generator().manual_seed(3))
+    turned = commands != steering
+    assert 150 < turned.sum() < 250
+    np.testing.assert_array_equal(commands[turned], -steering[turned])
+    assert torch.equal(flipped[turned], images[turned].flip(-1))
+    assert torch.equal(flipped[~turned], images[~turned])
+
+
+def test_a_mirrored_training_spans_both_signs_and_mirrors_only_training_batches(
+    nominal_drive: Path,
+) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    options = CfamTrainOptions(preset="small", batch_size=32, mirror=True, quiet=True)
+    trainer = CfamTrainer(frames, options)
+    largest = np.abs(frames.steering[~frames.held_back]).max()
+    assert (trainer.scale.low, trainer.scale.high) == (-largest, largest)
+    plain = CfamTrainer(frames, replace(options, mirror=False, augment=False))
+    trainer.options = replace(options, augment=False)
+    index = trainer.train_index[:64]
+    _, x_plain = plain._batch(index, train=True)
+    u, x = trainer._batch(index, train=True)
+    recorded = frames.steering[index]
+    back = (trainer.scale.low + (u.double() + 1) / 2 * trainer.scale.span).numpy()
+    turned = np.array([not torch.equal(a, b) for a, b in zip(x, x_plain, strict=True)])
+    assert 0 < turned.sum() < 64
+    assert torch.equal(x[turned], x_plain[turned].flip(-1))
+    np.testing.assert_allclose(back[turned], -recorded[turned], atol=1e-6)
+    np.testing.assert_allclose(back[~turned], recorded[~turned], atol=1e-6)
+    _, x_held = trainer._batch(trainer.val_index[:64], train=False)
+    assert torch.equal(x_held, plain._batch(trainer.val_index[:64], train=False)[1])
 
 
 class Sneaky:

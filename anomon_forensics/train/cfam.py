@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import Tensor, nn
 
@@ -52,6 +53,20 @@ class CfamTrainOptions(TrainOptions):
     #: epoch's time does not grow with the camera's rate (off: the fewer steps trained a
     #: worse monitor on the shuttle and the van, ``bench/results.md``).
     frames_per_epoch: int = 0
+    #: Show half the training frames mirrored left to right with the command negated: every
+    #: bend is seen turning both ways. Assumes a centred camera and a recorded zero that
+    #: steers straight ahead.
+    mirror: bool = False
+
+
+def mirrored(
+    images: Tensor, steering: npt.NDArray[np.float64], generator: torch.Generator
+) -> tuple[Tensor, npt.NDArray[np.float64]]:
+    """A random half of ``images (B, 3, S, S)`` flipped left to right, their ``steering (B,)``
+    (recorded units) negated: what the same road would look like bending the other way."""
+    flip = torch.rand(images.shape[0], generator=generator) < 0.5
+    flipped = torch.where(flip.to(images.device)[:, None, None, None], images.flip(-1), images)
+    return flipped, np.where(flip.numpy(), -steering, steering)
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -117,7 +132,11 @@ class CfamTrainer(SingleStage):
         betas = (0.5, 0.999)
         self.opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=options.lr, betas=betas)
         self.opt_g = torch.optim.Adam(self.generator.parameters(), lr=options.lr, betas=betas)
-        self.scale = SteeringScale.fit(frames.steering[~frames.held_back])
+        trained = frames.steering[~frames.held_back]
+        # Mirrored frames steer the other way, so the range holds both signs of every command.
+        self.scale = SteeringScale.fit(
+            np.concatenate([trained, -trained]) if options.mirror else trained
+        )
         self.train_index = np.flatnonzero(~frames.held_back)
         self.val_index = np.flatnonzero(frames.held_back)
         self.epoch = 0
@@ -126,9 +145,12 @@ class CfamTrainer(SingleStage):
 
     def _batch(self, index: np.ndarray, train: bool) -> tuple[Tensor, Tensor]:
         x = images_to_tensor(self.frames.images[index], self.device)
+        steering = self.frames.steering[index]
+        if train and self.options.mirror:
+            x, steering = mirrored(x, steering, self.generator_rng)
         if train and self.options.augment:
             x = augment(x, self.generator_rng)
-        u = self.scale.normalise(torch.from_numpy(self.frames.steering[index]).float())
+        u = self.scale.normalise(torch.from_numpy(steering).float())
         return u.to(self.device), x
 
     def train_step(self, u: Tensor, x: Tensor) -> dict[str, float]:
