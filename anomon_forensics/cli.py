@@ -334,6 +334,14 @@ FalseAlarmsPerHour = Annotated[
         "(each monitor takes half).",
     ),
 ]
+MirrorOption = Annotated[
+    bool,
+    typer.Option(
+        "--mirror/--no-mirror",
+        help="Train on half the frames mirrored left to right, their commands negated (for a "
+        "camera on the vehicle's centre line whose recorded zero steers straight).",
+    ),
+]
 Patience = Annotated[
     int,
     typer.Option(
@@ -396,14 +404,7 @@ def train_cfam_command(
         int,
         typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
     ] = 0,
-    mirror: Annotated[
-        bool,
-        typer.Option(
-            "--mirror/--no-mirror",
-            help="Train on half the frames mirrored left to right with the command negated "
-            "(for a centred camera whose recorded zero steers straight).",
-        ),
-    ] = False,
+    mirror: MirrorOption = False,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -508,6 +509,7 @@ def train_sfam_command(
             "random ones.",
         ),
     ] = None,
+    mirror: MirrorOption = False,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
@@ -538,6 +540,7 @@ def train_sfam_command(
             ranking=ranking,
             history_noise=history_noise,
             init=str(_model_path(init, "sfam") or ""),
+            mirror=mirror,
             seed=seed,
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,

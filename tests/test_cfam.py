@@ -22,7 +22,6 @@ from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.cfam import (
     CfamTrainer,
     CfamTrainOptions,
-    mirrored,
     naive_train_step,
     train_cfam,
 )
@@ -191,17 +190,6 @@ def test_an_epoch_of_fewer_frames_draws_that_many_distinct_ones(
     assert whole.batches_per_epoch() == int(np.ceil(trainer.train_index.size / 32))
     with pytest.raises(UsageError, match="--frames-per-epoch"):
         train_cfam([nominal_drive], tmp_path / "c.pt", replace(options, frames_per_epoch=-1))
-
-
-def test_mirroring_flips_a_random_half_and_negates_their_commands() -> None:
-    images = torch.rand(400, 3, 8, 8)
-    steering = np.linspace(-0.3, 0.5, 400)
-    flipped, commands = mirrored(images, steering, torch.Generator().manual_seed(3))
-    turned = commands != steering
-    assert 150 < turned.sum() < 250
-    np.testing.assert_array_equal(commands[turned], -steering[turned])
-    assert torch.equal(flipped[turned], images[turned].flip(-1))
-    assert torch.equal(flipped[~turned], images[~turned])
 
 
 def test_a_mirrored_training_spans_both_signs_and_mirrors_only_training_batches(

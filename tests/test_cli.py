@@ -236,3 +236,23 @@ def test_inspect_from_the_index_equals_a_full_scan(logs: dict[str, Path]) -> Non
             assert fast["counted_from"] == "index", name
         assert fast["topics"] == slow["topics"], name
         assert fast["messages"] == slow["messages"], name
+
+
+@pytest.mark.parametrize("monitor", ["cfam", "sfam"])
+def test_train_mirror_reaches_the_model_file(
+    tiny_monitors: dict[str, Path], tmp_path: Path, monitor: str
+) -> None:
+    """``--mirror`` trains over both signs of every command, and says so in the model file."""
+    import torch
+
+    out = tmp_path / f"{monitor}.pt"
+    args = ["train", monitor, str(tiny_monitors["nominal"]), "--out", str(out), "--mirror"]
+    args += ["--preset", "small", "--epochs", "1", "--min-epochs", "1"]
+    code, _, err = run(*args, *(["--sequences-per-epoch", "64"] if monitor == "sfam" else []))
+    assert code == 0, err
+    record = torch.load(out, weights_only=True)
+    assert record["provenance"]["options"]["mirror"] is True
+    assert record["steering"]["low"] == -record["steering"]["high"]
+    plain = torch.load(tiny_monitors[monitor], weights_only=True)
+    assert plain["provenance"]["options"]["mirror"] is False
+    assert plain["steering"]["low"] != -plain["steering"]["high"]

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +158,33 @@ def test_a_short_stage_one_lowers_the_loss(nominal_drive: Path) -> None:
     with torch.no_grad():
         after = float(trainer.prediction_loss(*trainer.batch(probe))[0])
     assert after < before - 0.05
+
+
+def test_mirrored_training_sequences_are_flipped_whole_and_held_back_ones_never(
+    nominal_drive: Path,
+) -> None:
+    frames = load_frames([nominal_drive], (24, 16))
+    options = SfamTrainOptions(preset="small", mirror=True, quiet=True)
+    trainer = SfamTrainer(frames, options)
+    largest = np.abs(frames.steering[~frames.held_back]).max()
+    assert (trainer.scale.low, trainer.scale.high) == (-largest, largest)
+    ends = trainer.train_ends[:32]
+    frames_m, actions_m, target_m, last_m = trainer.batch(ends, train=True)
+    frames_p, actions_p, target_p, last_p = trainer.batch(ends)
+    turned = np.array([not torch.equal(a, b) for a, b in zip(target_m, target_p, strict=True)])
+    assert 0 < turned.sum() < 32
+    assert torch.equal(frames_m[turned], frames_p[turned].flip(-1))
+    assert torch.equal(last_m[turned], last_p[turned].flip(-1))
+    assert torch.equal(frames_m[~turned], frames_p[~turned])
+    # The scale is symmetric about 0, so a negated command is the negated normalised one.
+    torch.testing.assert_close(actions_m[turned], -actions_p[turned])
+    torch.testing.assert_close(actions_m[~turned], actions_p[~turned])
+    unmirrored = SfamTrainer(frames, replace(options, mirror=False))
+    held = trainer.val_ends[:16]
+    frames_h, _, target_h, _ = trainer.batch(held)
+    frames_u, _, target_u, _ = unmirrored.batch(held, train=True)
+    assert torch.equal(frames_h, frames_u)
+    assert torch.equal(target_h, target_u)
 
 
 def test_calibration_scores_only_the_sequences_at_the_models_interval(nominal_drive: Path) -> None:

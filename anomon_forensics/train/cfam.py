@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import torch
 from torch import Tensor, nn
 
@@ -33,6 +32,7 @@ from .common import (
 from .data import FrameSet, load_frames
 from .distributed import join_process_group
 from .loop import SingleStage, TrainOptions, finish, run_epochs
+from .mirror import mirrored, mirrored_range
 from .progress import TrainingProgress
 from .sampling import balanced_order
 
@@ -53,20 +53,9 @@ class CfamTrainOptions(TrainOptions):
     #: epoch's time does not grow with the camera's rate (off: the fewer steps trained a
     #: worse monitor on the shuttle and the van, ``bench/results.md``).
     frames_per_epoch: int = 0
-    #: Show half the training frames mirrored left to right with the command negated: every
-    #: bend is seen turning both ways. Assumes a centred camera and a recorded zero that
-    #: steers straight ahead.
+    #: Show half the training frames mirrored left to right, their commands negated
+    #: (``mirror.py``).
     mirror: bool = False
-
-
-def mirrored(
-    images: Tensor, steering: npt.NDArray[np.float64], generator: torch.Generator
-) -> tuple[Tensor, npt.NDArray[np.float64]]:
-    """A random half of ``images (B, 3, S, S)`` flipped left to right, their ``steering (B,)``
-    (recorded units) negated: what the same road would look like bending the other way."""
-    flip = torch.rand(images.shape[0], generator=generator) < 0.5
-    flipped = torch.where(flip.to(images.device)[:, None, None, None], images.flip(-1), images)
-    return flipped, np.where(flip.numpy(), -steering, steering)
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -132,10 +121,8 @@ class CfamTrainer(SingleStage):
         betas = (0.5, 0.999)
         self.opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=options.lr, betas=betas)
         self.opt_g = torch.optim.Adam(self.generator.parameters(), lr=options.lr, betas=betas)
-        trained = frames.steering[~frames.held_back]
-        # Mirrored frames steer the other way, so the range holds both signs of every command.
         self.scale = SteeringScale.fit(
-            np.concatenate([trained, -trained]) if options.mirror else trained
+            mirrored_range(frames.steering[~frames.held_back], options.mirror)
         )
         self.train_index = np.flatnonzero(~frames.held_back)
         self.val_index = np.flatnonzero(frames.held_back)

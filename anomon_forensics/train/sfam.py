@@ -49,6 +49,7 @@ from .common import (
 from .data import FrameSet, load_frames
 from .distributed import join_process_group
 from .loop import TrainOptions, finish, run_epochs
+from .mirror import mirrored, mirrored_range
 from .progress import TrainingProgress
 from .sfam_loss import PredictionLoss
 
@@ -82,6 +83,9 @@ class SfamTrainOptions(TrainOptions):
     #: An SFAM model file whose predictor weights the run starts from (fine-tuning another
     #: vehicle's monitor); empty: random weights.
     init: str = ""
+    #: Train on half the sequences mirrored left to right, their commands negated
+    #: (``mirror.py``).
+    mirror: bool = False
 
 
 def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.NDArray[np.int64]:
@@ -134,7 +138,9 @@ class SfamTrainer:
         self.critic = FrameCritic(classes=options.grid_size).to(self.device)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=options.lr)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=2e-4, betas=(0.5, 0.999))
-        self.scale = SteeringScale.fit(frames.steering[~frames.held_back])
+        self.scale = SteeringScale.fit(
+            mirrored_range(frames.steering[~frames.held_back], options.mirror)
+        )
         ends = sequence_ends(frames, options.stride, self.config.history)
         self.train_ends = ends[~frames.held_back[ends + options.stride]]
         self.val_ends = ends[frames.held_back[ends - (self.config.history - 1) * options.stride]]
@@ -144,14 +150,19 @@ class SfamTrainer:
         self.history: list[dict[str, float]] = []
         self.best: dict[str, Any] | None = None  # the epoch with the best held-back deviation
 
-    def batch(self, ends: npt.NDArray[np.int64]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``frames (B, 4, 3, H, W)``, ``actions (B, 5)`` normalised, next and last frame."""
+    def batch(
+        self, ends: npt.NDArray[np.int64], train: bool = False
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``frames (B, 4, 3, H, W)``, ``actions (B, 5)`` normalised, next and last frame
+        (``train``: half of them mirrored when the options ask for it)."""
         s = self.options.stride
         offsets = np.arange(-self.config.history + 1, 2) * s
         window = ends[:, None] + offsets[None, :]
         images = images_to_tensor(self.frames.images[window], self.device)  # (B, 5, 3, H, W)
-        steering = torch.from_numpy(self.frames.steering[window]).float()
-        actions = self.scale.normalise(steering).to(self.device)
+        recorded = self.frames.steering[window]
+        if train and self.options.mirror:
+            images, recorded = mirrored(images, recorded, self.rng)
+        actions = self.scale.normalise(torch.from_numpy(recorded).float()).to(self.device)
         return (
             images[:, : self.config.history],
             actions,
@@ -190,7 +201,7 @@ class SfamTrainer:
         return loss.mean(), prediction, parts
 
     def stage1_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
-        loss, _, parts = self.prediction_loss(*self.batch(ends))
+        loss, _, parts = self.prediction_loss(*self.batch(ends, train=True))
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
@@ -202,7 +213,7 @@ class SfamTrainer:
         return torch.clamp(torch.round((actions + 1) / 2 * (k - 1)), 0, k - 1).long()
 
     def stage2_step(self, ends: npt.NDArray[np.int64]) -> dict[str, float]:
-        frames, actions, target, last = self.batch(ends)
+        frames, actions, target, last = self.batch(ends, train=True)
         labels = self.classes(actions[:, self.config.history])
         fake_class = torch.full_like(labels, self.options.grid_size)
         loss_pred, prediction, parts = self.prediction_loss(frames, actions, target, last)
