@@ -19,7 +19,9 @@ the calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
 ``bench/evaluation.py``; the others are the variants of ``bench/generalisation.py``, whose
 trained models and drives it reads from ``bench/_data/generalisation/<vehicle>/`` (a
 variant not trained there yet is skipped), with ``--nominal-minutes`` of its unseen nominal
-drives (those ``bench/generalisation.py`` was run with). Nothing here is used to choose a detection
+drives (those ``bench/generalisation.py`` was run with); ``VARIANT:FOLDER`` reads the models
+in that folder of the variant's instead of ``models/`` (another bench's, such as
+``compact:cfam_balance0_seed0_mirror``). Nothing here is used to choose a detection
 setting on the unseen drives: they are only counted.
 """
 
@@ -91,8 +93,9 @@ def vehicle_sets(
         )
     import generalisation
 
+    vehicle, _, kept = vehicle.partition(":")
     folder = generalisation.DATA / vehicle
-    models = {k: folder / "models" / f"{k}.pt" for k in monitors}
+    models = {k: folder / (kept or "models") / f"{k}.pt" for k in monitors}
     models = {k: p for k, p in models.items() if p.is_file()}
     if not models:
         return None
@@ -162,7 +165,7 @@ def scored(
     paths, calibration, evaluation = sets
     records = {k: load_model(p, (k,)) for k, p in paths.items()}
     loaded = {k: from_record(r, "cpu", paths[k]) for k, r in records.items()}
-    folder = CACHE / vehicle
+    folder = CACHE / vehicle.replace(":", "-")
     monitors = {k: {"record": r, "calibration": []} for k, r in records.items()}
     for name in records:
         for log in calibration:
