@@ -405,6 +405,15 @@ def train_cfam_command(
         typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
     ] = 0,
     mirror: MirrorOption = False,
+    lr_schedule: Annotated[
+        str,
+        typer.Option(
+            "--lr-schedule",
+            help="The learning rate over the run: constant, or cosine (falling to 0 by the "
+            "last planned step).",
+            **_choices("constant", "cosine"),
+        ),
+    ] = "constant",
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -430,6 +439,7 @@ def train_cfam_command(
             balance=steering_balance,
             frames_per_epoch=frames_per_epoch,
             mirror=mirror,
+            lr_schedule=lr_schedule,
         )
         try:
             payload = train_cfam(

@@ -1,16 +1,17 @@
 """CFAM trained with and without steering-balanced draws, per vehicle, on unseen drives.
 
     python bench/steering_balance.py [--variants sedan compact shuttle] [--balance 0 0.5]
-        [--frames-per-epoch 0] [--mirror off] [--seeds 0]
+        [--frames-per-epoch 0] [--mirror off] [--lr-schedule constant] [--seeds 0]
 
 For each variant of ``bench/generalisation.py`` (its drives, simulated there if missing, under
 ``bench/_data/generalisation/<variant>/``) and each ``--steering-balance`` value and training seed
-(``--seeds``), epoch size (``--frames-per-epoch``, 0: every training frame) and mirroring
-(``--mirror off on``), with every other option at its default:
+(``--seeds``), epoch size (``--frames-per-epoch``, 0: every training frame), mirroring
+(``--mirror off on``) and learning-rate schedule (``--lr-schedule constant cosine``), with
+every other option at its default:
 
 1. ``train cfam`` on the five training drives (timed; kept under ``cfam_balance<B>_seed<S>/``,
    ``cfam_balance<B>_seed<S>_epoch<N>/`` with ``N`` frames per epoch, ``..._mirror/`` with
-   ``--mirror``);
+   ``--mirror``, ``..._cosine/`` with ``--lr-schedule cosine``);
 2. ``calibrate`` on the four calibration drives;
 3. ``evaluate`` with CFAM alone on the unseen nominal drives and every controller and sensor
    fault drive (kept too: a rerun prints the kept figures unless ``--again``).
@@ -49,12 +50,14 @@ def figures(
     again: bool,
     frames_per_epoch: str = "0",
     mirror: str = "off",
+    schedule: str = "constant",
 ) -> dict[str, Any]:
     folder = DATA / vehicle
     sets = drives(folder, vehicle, NOMINAL_MINUTES.get(vehicle, 16.0), 2)
     epoch = "" if frames_per_epoch == "0" else f"_epoch{frames_per_epoch}"
     mirrored = "_mirror" if mirror == "on" else ""
-    models = folder / f"cfam_balance{balance}_seed{seed}{epoch}{mirrored}"
+    decayed = "" if schedule == "constant" else f"_{schedule}"
+    models = folder / f"cfam_balance{balance}_seed{seed}{epoch}{mirrored}{decayed}"
     models.mkdir(exist_ok=True)
     model = models / "cfam.pt"
     timing = models / "train_seconds.json"
@@ -63,6 +66,7 @@ def figures(
         trained = ("--out", str(model), "--steering-balance", balance, "--seed", seed)
         trained += ("--frames-per-epoch", frames_per_epoch)
         trained += ("--mirror",) if mirror == "on" else ("--no-mirror",)
+        trained += ("--lr-schedule", schedule)
         run("train", "cfam", *map(str, sets["cfam"]), *trained)
         timing.write_text(json.dumps(time.perf_counter() - started))
     out = models / "evaluation"
@@ -105,27 +109,32 @@ def main() -> None:
     parser.add_argument("--frames-per-epoch", nargs="+", default=["0"])
     parser.add_argument("--mirror", nargs="+", default=["off"], choices=["off", "on"])
     parser.add_argument(
+        "--lr-schedule", nargs="+", default=["constant"], choices=["constant", "cosine"]
+    )
+    parser.add_argument(
         "--again", action="store_true", help="calibrate and evaluate kept models again"
     )
     args = parser.parse_args()
     print(f"code {commit()}")
     print(
-        "| vehicle | balance | frames per epoch | mirror | seed | train (min) | epochs "
+        "| vehicle | balance | frames per epoch | mirror | lr schedule | seed | train (min) "
+        "| epochs "
         "| held-back median | unseen (h) "
         "| CFAM false alarms (per hour) | sensor part's | late-right: found, latency (s), "
         "AUROC, hits at 1 % FPR | early-left: the same |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for vehicle in args.variants:
         settings = [
-            (b, n, m, s)
+            (b, n, m, r, s)
             for b in args.balance
             for n in args.frames_per_epoch
             for m in args.mirror
+            for r in args.lr_schedule
             for s in args.seeds
         ]
-        for balance, frames_per_epoch, mirror, seed in settings:
-            f = figures(vehicle, balance, seed, args.again, frames_per_epoch, mirror)
+        for balance, frames_per_epoch, mirror, schedule, seed in settings:
+            f = figures(vehicle, balance, seed, args.again, frames_per_epoch, mirror, schedule)
             faults = [
                 f"{r.get('detected', '-')}/{r.get('windows', '-')}, "
                 f"{_n(r.get('median_latency_s'))}, {_n(r.get('frame_auroc'), 3)}, "
@@ -133,7 +142,7 @@ def main() -> None:
                 for r in (f["faults"].get(scenario, {}) for scenario in CONTROLLER)
             ]
             print(
-                f"| {vehicle} | {balance} | {frames_per_epoch} | {mirror} | {seed} "
+                f"| {vehicle} | {balance} | {frames_per_epoch} | {mirror} | {schedule} | {seed} "
                 f"| {_n(f['train_minutes'], 1)} "
                 f"| {f['epochs']} | {f['held_back_median']:.4f} | {f['hours']:.2f} "
                 f"| {f['false_alarms']} ({_n(f['per_hour'], 1)}) "

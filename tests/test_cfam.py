@@ -216,6 +216,41 @@ def test_a_mirrored_training_spans_both_signs_and_mirrors_only_training_batches(
     assert torch.equal(x_held, plain._batch(trainer.val_index[:64], train=False)[1])
 
 
+def rates_of_every_step(trainer: CfamTrainer, epochs: int) -> list[float]:
+    """The learning rate each training step of ``epochs`` epochs ran at (D's and G's)."""
+    from anomon_forensics.train.progress import TrainingProgress
+
+    seen: list[float] = []
+    step = trainer.train_step
+
+    def recording(u: torch.Tensor, x: torch.Tensor) -> dict[str, float]:
+        seen.append(trainer.opt_d.param_groups[0]["lr"])
+        assert trainer.opt_g.param_groups[0]["lr"] == seen[-1]
+        return step(u, x)
+
+    trainer.train_step = recording  # type: ignore[method-assign]
+    with TrainingProgress("cfam", epochs, trainer.batches_per_epoch(), quiet=True) as bar:
+        for _ in range(epochs):
+            trainer.run_epoch(bar)
+    return seen
+
+
+def test_a_cosine_schedule_sets_each_steps_rate_and_a_constant_one_keeps_it(
+    nominal_drive: Path, tmp_path: Path
+) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    options = CfamTrainOptions(
+        preset="small", batch_size=32, epochs=2, frames_per_epoch=96, quiet=True
+    )
+    constant = rates_of_every_step(CfamTrainer(frames, options), 2)
+    assert constant == [1e-3] * 6
+    cosine = rates_of_every_step(CfamTrainer(frames, replace(options, lr_schedule="cosine")), 2)
+    want = [1e-3 * 0.5 * (1 + np.cos(np.pi * s / 6)) for s in range(6)]
+    np.testing.assert_allclose(cosine, want)
+    with pytest.raises(UsageError, match="--lr-schedule"):
+        train_cfam([nominal_drive], tmp_path / "c.pt", replace(options, lr_schedule="linear"))
+
+
 class Sneaky:
     def __reduce__(self) -> tuple[object, ...]:
         return (print, ("unpickled!",))

@@ -35,6 +35,7 @@ from .loop import SingleStage, TrainOptions, finish, run_epochs
 from .mirror import mirrored, mirrored_range
 from .progress import TrainingProgress
 from .sampling import balanced_order
+from .schedule import SCHEDULES, scheduled_rate, set_rate
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,8 @@ class CfamTrainOptions(TrainOptions):
     #: Show half the training frames mirrored left to right, their commands negated
     #: (``mirror.py``).
     mirror: bool = False
+    #: ``constant`` or ``cosine`` (``schedule.py``): the rate over the run's planned steps.
+    lr_schedule: str = "constant"
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
@@ -190,10 +193,15 @@ class CfamTrainer(SingleStage):
         size = self.options.batch_size
         totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
         batches = 0
-        for start in range(0, order.size - 1, size):
+        planned = self.options.epochs * self.batches_per_epoch()
+        for number, start in enumerate(range(0, order.size - 1, size)):
             batch = order[start : start + size]
             if batch.size < 2 * self.ranks.world:  # batch norm needs two samples per rank
                 continue
+            step = (self.epoch * self.batches_per_epoch()) + number
+            rate = scheduled_rate(self.options.lr_schedule, self.options.lr, step, planned)
+            set_rate(self.opt_d, rate)
+            set_rate(self.opt_g, rate)
             losses = self.train_step(*self._batch(self.ranks.shard(batch), train=True))
             for key, value in losses.items():
                 totals[key] += value
@@ -303,6 +311,8 @@ def train_cfam(
         raise UsageError("--steering-balance must be 0 or more")
     if options.frames_per_epoch < 0:
         raise UsageError("--frames-per-epoch must be 0 (every frame) or more")
+    if options.lr_schedule not in SCHEDULES:
+        raise UsageError(f"--lr-schedule must be one of {', '.join(SCHEDULES)}")
     config = CfamConfig.preset(options.preset)
     size = (config.image_size, config.image_size)
     check_model_output(out)
