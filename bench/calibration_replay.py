@@ -1,7 +1,8 @@
 """Calibration and trigger rules replayed on scores kept from one scoring pass, per vehicle.
 
     python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
-                                       [--nominal-minutes 16]
+                                       [--nominal-minutes 16] [--candidates]
+                                       [--exponential-tail]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
 scores takes seconds. This bench scores each drive once (cached under
@@ -13,6 +14,11 @@ to the unseen drives exactly as ``evaluate`` does, printing per vehicle and chan
   predicted false alarms per hour and whether the calibration called itself supported;
 - false alarms on the unseen nominal drives (measured, per hour);
 - event recall and median latency on the channel's own fault class.
+
+``--candidates`` also prints, per monitor, every CUSUM rule its deviation channel chose from
+(reference quantile, episodes, whether a tail was fitted, its shape, the level and the
+sensitivity); ``--exponential-tail`` calibrates with every tail fitted as exponential (shape
+0) instead of a generalized Pareto one, to see what the shape's estimate decides.
 
 Vehicles and drives: ``shipped`` is the simulator's default car with the shipped monitors,
 the calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
@@ -323,6 +329,38 @@ def replay(
     return rows
 
 
+def print_candidates(vehicle: str, nominal_minutes: float, monitors: tuple[str, ...]) -> None:
+    """Every CUSUM candidate of each monitor's deviation channel, as calibration weighs them
+    (the scores are those :func:`replay` cached)."""
+    from anomon_forensics.detection import alarm_rate
+
+    found = scored(vehicle, nominal_minutes, monitors)
+    if found is None:
+        return
+    for name, part in found[0].items():
+        scores = [d.deviation for d in part["calibration"]]
+        interval = int(np.median([d.interval_ns for d in part["calibration"]]))
+        per_hour = 0.25  # a deviation channel's share of 1 per hour, as calibrate gives it
+        floor = resolution_floor(part["record"])
+        candidates = alarm_rate._fit(scores, "cusum", per_hour, floor, interval, 10)
+        for c in candidates:
+            tail = c.tail
+            sensitivity = alarm_rate._sensitivity(c.rule, 1e9 / interval)
+            print(
+                f"{vehicle:8} {name} candidate: reference at the {c.choice:g} quantile "
+                f"({c.rule.reference:.3g}), {tail.peaks.size} episodes, highest peak "
+                f"{tail.peaks.max(initial=0.0):.3g}, "
+                + (
+                    f"tail fitted on {tail.exceedances} (shape {tail.shape:.2f}, "
+                    f"scale {tail.scale:.3g})"
+                    if tail.fitted
+                    else "no tail fitted"
+                )
+                + f": level {c.rule.level:.3g}, sensitivity {sensitivity:.3g}",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -338,8 +376,14 @@ def main() -> None:
         help="pool SFAM's curves over this many seconds before its deviation (each in turn)",
     )
     parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
+    parser.add_argument("--candidates", action="store_true")
+    parser.add_argument("--exponential-tail", action="store_true")
     args = parser.parse_args()
     monitors = tuple(args.monitors)
+    if args.exponential_tail:
+        from anomon_forensics.detection import tail
+
+        tail.fit_gpd = lambda excess: (0.0, float(np.mean(excess)))  # type: ignore[assignment]
     for vehicle, seconds in ((v, s) for v in args.vehicles for s in args.sfam_pooling_s):
         per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
         rows = replay(vehicle, per_hour, minutes, seconds, monitors)
@@ -361,6 +405,8 @@ def main() -> None:
             )
             if row["note"]:
                 print(f"         note: {row['note']}")
+        if args.candidates:
+            print_candidates(vehicle, minutes, monitors)
         channels = [r for r in rows if not r["channel"].endswith("-sensor")]
         if channels:
             alarms = sum(r["false_alarms"] for r in channels)
