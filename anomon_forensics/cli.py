@@ -334,6 +334,15 @@ FalseAlarmsPerHour = Annotated[
         "(each monitor takes half).",
     ),
 ]
+LrSchedule = Annotated[
+    str,
+    typer.Option(
+        "--lr-schedule",
+        help="The learning rate over the run: constant, or cosine (falling to 0 by the last "
+        "planned step of each stage).",
+        **_choices("constant", "cosine"),
+    ),
+]
 MirrorOption = Annotated[
     bool,
     typer.Option(
@@ -405,15 +414,7 @@ def train_cfam_command(
         typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
     ] = 0,
     mirror: MirrorOption = False,
-    lr_schedule: Annotated[
-        str,
-        typer.Option(
-            "--lr-schedule",
-            help="The learning rate over the run: constant, or cosine (falling to 0 by the "
-            "last planned step).",
-            **_choices("constant", "cosine"),
-        ),
-    ] = "constant",
+    lr_schedule: LrSchedule = "constant",
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
@@ -520,6 +521,7 @@ def train_sfam_command(
         ),
     ] = None,
     mirror: MirrorOption = False,
+    lr_schedule: LrSchedule = "constant",
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
@@ -551,6 +553,7 @@ def train_sfam_command(
             history_noise=history_noise,
             init=str(_model_path(init, "sfam") or ""),
             mirror=mirror,
+            lr_schedule=lr_schedule,
             seed=seed,
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,

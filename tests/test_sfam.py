@@ -2,6 +2,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -185,6 +186,40 @@ def test_mirrored_training_sequences_are_flipped_whole_and_held_back_ones_never(
     frames_u, _, target_u, _ = unmirrored.batch(held, train=True)
     assert torch.equal(frames_h, frames_u)
     assert torch.equal(target_h, target_u)
+
+
+def test_a_cosine_schedule_falls_over_stage_one_and_starts_again_for_stage_two(
+    nominal_drive: Path, tmp_path: Path
+) -> None:
+    from anomon_forensics.train.progress import TrainingProgress
+
+    frames = load_frames([nominal_drive], (24, 16))
+    options = SfamTrainOptions(
+        preset="small",
+        batch_size=8,
+        epochs=1,
+        adversarial_epochs=1,
+        sequences_per_epoch=24,
+        lr_schedule="cosine",
+        quiet=True,
+    )
+    trainer = SfamTrainer(frames, options)
+    seen: list[float] = []
+    for name in ("stage1_step", "stage2_step"):
+        step = getattr(trainer, name)
+
+        def recording(ends: np.ndarray, step: Any = step) -> dict[str, float]:
+            seen.append(trainer.opt.param_groups[0]["lr"])
+            return step(ends)
+
+        setattr(trainer, name, recording)
+    with TrainingProgress("sfam", 2, 3, quiet=True) as bar:
+        trainer.run_epoch(bar)
+        trainer.run_epoch(bar)
+    each_stage = [1e-3 * 0.5 * (1 + np.cos(np.pi * s / 3)) for s in range(3)]
+    np.testing.assert_allclose(seen, each_stage + each_stage)
+    with pytest.raises(UsageError, match="--lr-schedule"):
+        train_sfam([nominal_drive], tmp_path / "s.pt", replace(options, lr_schedule="linear"))
 
 
 def test_calibration_scores_only_the_sequences_at_the_models_interval(nominal_drive: Path) -> None:

@@ -51,6 +51,7 @@ from .distributed import join_process_group
 from .loop import TrainOptions, finish, run_epochs
 from .mirror import mirrored, mirrored_range
 from .progress import TrainingProgress
+from .schedule import SCHEDULES, scheduled_rate, set_rate
 from .sfam_loss import PredictionLoss
 
 #: The time one SFAM step spans when the stride is left to the trainer (``stride=0``): the
@@ -86,6 +87,9 @@ class SfamTrainOptions(TrainOptions):
     #: Train on half the sequences mirrored left to right, their commands negated
     #: (``mirror.py``).
     mirror: bool = False
+    #: ``constant`` or ``cosine`` (``schedule.py``): the predictor's rate over each stage's
+    #: planned steps.
+    lr_schedule: str = "constant"
 
 
 def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.NDArray[np.int64]:
@@ -252,10 +256,17 @@ class SfamTrainer:
         size = self.options.batch_size
         totals: dict[str, float] = {}
         steps = 0
-        for start in range(0, order.size, size):
+        per_epoch = self.batches_per_epoch()
+        stage_epochs = self.options.adversarial_epochs if adversarial else self.options.epochs
+        done = (self.epoch - self.stage_start()) * per_epoch
+        for number, start in enumerate(range(0, order.size, size)):
             batch = order[start : start + size]
             if batch.size < self.ranks.world:  # every rank needs a sequence of its own
                 continue
+            rate = scheduled_rate(
+                self.options.lr_schedule, self.options.lr, done + number, stage_epochs * per_epoch
+            )
+            set_rate(self.opt, rate)
             step = self.stage2_step if adversarial else self.stage1_step
             losses = step(self.ranks.shard(batch))
             for key, value in losses.items():
@@ -375,6 +386,8 @@ def train_sfam(
         raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
     if options.stride < 0:
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
+    if options.lr_schedule not in SCHEDULES:
+        raise UsageError(f"--lr-schedule must be one of {', '.join(SCHEDULES)}")
     if join_process_group(options.device).distributed and options.adversarial_epochs:
         raise UsageError(
             "the adversarial stage runs in one process: start train sfam without torchrun, "
