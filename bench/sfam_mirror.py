@@ -1,13 +1,15 @@
-"""SFAM trained with and without mirrored sequences, per vehicle, on unseen drives.
+"""SFAM trained with and without mirrored sequences (and a cosine learning rate), per
+vehicle, on unseen drives.
 
-    python bench/sfam_mirror.py [--variants compact shuttle] [--mirror off on] [--seeds 0]
+    python bench/sfam_mirror.py [--variants compact shuttle] [--mirror off on]
+        [--lr-schedule constant] [--seeds 0]
 
 For each variant of ``bench/generalisation.py`` (its drives, simulated there if missing, under
-``bench/_data/generalisation/<variant>/``), each ``--mirror`` setting and training seed, with
-every other option at its default:
+``bench/_data/generalisation/<variant>/``), each ``--mirror`` setting, ``--lr-schedule`` and
+training seed, with every other option at its default:
 
 1. ``train sfam`` on the variant's SFAM training drives (timed; kept under
-   ``sfam_mirror<off|on>_seed<S>/``);
+   ``sfam_mirror<off|on>_seed<S>/``, ``..._cosine/`` with ``--lr-schedule cosine``);
 2. ``calibrate`` on the four calibration drives;
 3. ``evaluate`` with SFAM alone on the unseen nominal drives and every actuator fault drive
    (kept too: a rerun prints the kept figures unless ``--again``).
@@ -39,17 +41,21 @@ ACTUATOR = ("actuator-stuck", "actuator-bias", "low-friction")
 NOMINAL_MINUTES = {"sedan": 32.0}
 
 
-def figures(vehicle: str, mirror: str, seed: str, again: bool) -> dict[str, Any]:
+def figures(
+    vehicle: str, mirror: str, seed: str, again: bool, schedule: str = "constant"
+) -> dict[str, Any]:
     folder = DATA / vehicle
     sets = drives(folder, vehicle, NOMINAL_MINUTES.get(vehicle, 16.0), 2)
-    models = folder / f"sfam_mirror{mirror}_seed{seed}"
+    decayed = "" if schedule == "constant" else f"_{schedule}"
+    models = folder / f"sfam_mirror{mirror}_seed{seed}{decayed}"
     models.mkdir(exist_ok=True)
     model = models / "sfam.pt"
     timing = models / "train_seconds.json"
     if not model.is_file():
         started = time.perf_counter()
         flag = "--mirror" if mirror == "on" else "--no-mirror"
-        run("train", "sfam", *map(str, sets["sfam"]), "--out", str(model), flag, "--seed", seed)
+        trained = (flag, "--seed", seed, "--lr-schedule", schedule)
+        run("train", "sfam", *map(str, sets["sfam"]), "--out", str(model), *trained)
         timing.write_text(json.dumps(time.perf_counter() - started))
     out = models / "evaluation"
     if again or not (out / "evaluation.json").is_file():
@@ -83,6 +89,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=["compact", "shuttle"])
     parser.add_argument("--mirror", nargs="+", default=["off", "on"], choices=["off", "on"])
+    parser.add_argument(
+        "--lr-schedule", nargs="+", default=["constant"], choices=["constant", "cosine"]
+    )
     parser.add_argument("--seeds", nargs="+", default=["0"], help="training seeds")
     parser.add_argument(
         "--again", action="store_true", help="calibrate and evaluate kept models again"
@@ -90,29 +99,29 @@ def main() -> None:
     args = parser.parse_args()
     print(f"code {commit()}")
     print(
-        "| vehicle | mirror | seed | train (min) | epochs | held-back median | unseen (h) "
-        "| SFAM false alarms (per hour) | sensor part's | "
+        "| vehicle | mirror | lr schedule | seed | train (min) | epochs | held-back median "
+        "| unseen (h) | SFAM false alarms (per hour) | sensor part's | "
         + " | ".join(f"{s}: found, latency (s), AUROC, hits at 1 % FPR" for s in ACTUATOR)
         + " |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for vehicle in args.variants:
-        for mirror in args.mirror:
-            for seed in args.seeds:
-                f = figures(vehicle, mirror, seed, args.again)
-                faults = [
-                    f"{r.get('detected', '-')}/{r.get('windows', '-')}, "
-                    f"{_n(r.get('median_latency_s'))}, {_n(r.get('frame_auroc'), 3)}, "
-                    f"{_n(r.get('hit_rate_at_1pct_fpr'))}"
-                    for r in (f["faults"].get(scenario, {}) for scenario in ACTUATOR)
-                ]
-                print(
-                    f"| {vehicle} | {mirror} | {seed} | {_n(f['train_minutes'], 1)} "
-                    f"| {f['epochs']} | {f['held_back_median']:.4f} | {f['hours']:.2f} "
-                    f"| {f['false_alarms']} ({_n(f['per_hour'], 1)}) "
-                    f"| {f['sensor_alarms']} | " + " | ".join(faults) + " |",
-                    flush=True,
-                )
+        settings = [(m, r, s) for m in args.mirror for r in args.lr_schedule for s in args.seeds]
+        for mirror, schedule, seed in settings:
+            f = figures(vehicle, mirror, seed, args.again, schedule)
+            faults = [
+                f"{r.get('detected', '-')}/{r.get('windows', '-')}, "
+                f"{_n(r.get('median_latency_s'))}, {_n(r.get('frame_auroc'), 3)}, "
+                f"{_n(r.get('hit_rate_at_1pct_fpr'))}"
+                for r in (f["faults"].get(scenario, {}) for scenario in ACTUATOR)
+            ]
+            print(
+                f"| {vehicle} | {mirror} | {schedule} | {seed} | {_n(f['train_minutes'], 1)} "
+                f"| {f['epochs']} | {f['held_back_median']:.4f} | {f['hours']:.2f} "
+                f"| {f['false_alarms']} ({_n(f['per_hour'], 1)}) "
+                f"| {f['sensor_alarms']} | " + " | ".join(faults) + " |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
