@@ -414,7 +414,7 @@ def train_cfam_command(
         typer.Option("--frames-per-epoch", help="Random training frames per epoch (0: every one)."),
     ] = 0,
     mirror: MirrorOption = False,
-    lr_schedule: LrSchedule = "constant",
+    lr_schedule: LrSchedule = "cosine",
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,

@@ -5,7 +5,9 @@
 Recipe (deterministic for a given machine and torch build):
 - four nominal 120 s road drives from the simulator, seeds 100-103 (``SimConfig`` defaults,
   320x240 JPEG at 20 Hz, steering at 50 Hz, but gusts of 4.5 m/s instead of 2.5);
-- CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3, seed 0 (``CfamTrainOptions``);
+- CFAM: the paper preset, 5 epochs, batch 64, Adam 1e-3 at a constant rate, seed 0
+  (``CfamTrainOptions``; the command line's default rate now falls along a cosine, which
+  the shipped CFAM predates);
 - SFAM: those four and four more (seeds 110-113, default weather) whose commands are
   dithered (``SimConfig.dither=0.15``): on the controller's own drives the road's bends
   foretell the steering, and the predictor learned to follow the bend rather than the
@@ -22,8 +24,8 @@ Recipe (deterministic for a given machine and torch build):
   calibrated again for 1 false alarm per hour on eight other nominal 120 s drives, seeds
   200-207 with the simulator's default weather (``anomon-forensics calibrate``): the
   held-back end of the training drives is friendlier than unseen drives.
-These are also the command line's defaults: ``train cfam`` and ``train sfam`` with no options
-train this recipe.
+These are also the command line's defaults, but for CFAM's learning-rate schedule:
+``train cfam --lr-schedule constant`` and ``train sfam`` with no options train this recipe.
   ``--calibrate-only`` redoes just this step on the shipped files.
 """
 
@@ -45,7 +47,7 @@ from anomon_forensics.shipped import (
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
-CFAM_OPTIONS = CfamTrainOptions(epochs=5)
+CFAM_OPTIONS = CfamTrainOptions(epochs=5, lr_schedule="constant")
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast",
     epochs=9,

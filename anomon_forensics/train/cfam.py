@@ -57,8 +57,9 @@ class CfamTrainOptions(TrainOptions):
     #: Show half the training frames mirrored left to right, their commands negated
     #: (``mirror.py``).
     mirror: bool = False
-    #: ``constant`` or ``cosine`` (``schedule.py``): the rate over the run's planned steps.
-    lr_schedule: str = "constant"
+    #: ``constant`` or ``cosine`` (``schedule.py``): the rate over the run's planned steps
+    #: (cosine: lower held-back deviations on three vehicles, ``bench/results.md``).
+    lr_schedule: str = "cosine"
 
 
 def augment(images: Tensor, generator: torch.Generator) -> Tensor:
