@@ -242,9 +242,10 @@ def test_a_cosine_schedule_sets_each_steps_rate_and_a_constant_one_keeps_it(
     options = CfamTrainOptions(
         preset="small", batch_size=32, epochs=2, frames_per_epoch=96, quiet=True
     )
-    constant = rates_of_every_step(CfamTrainer(frames, options), 2)
+    assert options.lr_schedule == "cosine"  # the default
+    constant = rates_of_every_step(CfamTrainer(frames, replace(options, lr_schedule="constant")), 2)
     assert constant == [1e-3] * 6
-    cosine = rates_of_every_step(CfamTrainer(frames, replace(options, lr_schedule="cosine")), 2)
+    cosine = rates_of_every_step(CfamTrainer(frames, options), 2)
     want = [1e-3 * 0.5 * (1 + np.cos(np.pi * s / 6)) for s in range(6)]
     np.testing.assert_allclose(cosine, want)
     with pytest.raises(UsageError, match="--lr-schedule"):
