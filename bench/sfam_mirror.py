@@ -30,11 +30,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 from generalisation import DATA, _n, commit, drives, run  # noqa: E402
+from steering_balance import kept_figures  # noqa: E402
 
 ACTUATOR = ("actuator-stuck", "actuator-bias", "low-friction")
 #: Unseen nominal minutes per variant, as ``bench/generalisation.py`` was run with.
@@ -62,27 +61,7 @@ def figures(
         run("calibrate", str(model), *map(str, sets["calibration"]), "--out", str(model))
         evaluated = [p for p in sets["evaluation"] if p.name.startswith(("nominal", *ACTUATOR))]
         run("evaluate", *map(str, evaluated), "--out", str(out), "--sfam", str(model))
-    evaluation = json.loads((out / "evaluation.json").read_text())
-    nominal = next(r for r in evaluation["nominal"] if r["monitor"] == "sfam")
-    sensor = next(r for r in evaluation["nominal"] if r["monitor"] == "sensor")
-    faults = {
-        r["scenario"]: r
-        for r in evaluation["detection"]
-        if r["monitor"] == "sfam" and r["scenario"] in ACTUATOR
-    }
-    record = torch.load(model, weights_only=True)
-    history = record["provenance"]["history"]
-    best = record["provenance"].get("best_epoch", len(history))
-    return {
-        "train_minutes": json.loads(timing.read_text()) / 60 if timing.is_file() else None,
-        "epochs": len(history),
-        "held_back_median": history[best - 1]["val_median_deviation"],
-        "hours": nominal["hours"],
-        "false_alarms": nominal["false_alarms"],
-        "per_hour": nominal["false_alarms_per_hour"],
-        "sensor_alarms": sensor["false_alarms"],
-        "faults": faults,
-    }
+    return kept_figures("sfam", model, out, timing, ACTUATOR)
 
 
 def main() -> None:

@@ -78,13 +78,22 @@ def figures(
             if p.name.startswith(("nominal", *CONTROLLER, "frozen", "blackout", "noise"))
         ]
         run("evaluate", *map(str, evaluated), "--out", str(out), "--cfam", str(model))
+    return kept_figures("cfam", model, out, timing, CONTROLLER)
+
+
+def kept_figures(
+    monitor: str, model: Path, out: Path, timing: Path, scenarios: tuple[str, ...]
+) -> dict[str, Any]:
+    """A trained and evaluated model's figures: training minutes (from ``timing``), epochs,
+    the kept epoch's held-back median deviation, ``monitor``'s false alarms on the unseen
+    nominal drives and its sensor part's, and its detection rows of ``scenarios``."""
     evaluation = json.loads((out / "evaluation.json").read_text())
-    nominal = next(r for r in evaluation["nominal"] if r["monitor"] == "cfam")
+    nominal = next(r for r in evaluation["nominal"] if r["monitor"] == monitor)
     sensor = next(r for r in evaluation["nominal"] if r["monitor"] == "sensor")
     faults = {
         r["scenario"]: r
         for r in evaluation["detection"]
-        if r["monitor"] == "cfam" and r["scenario"] in CONTROLLER
+        if r["monitor"] == monitor and r["scenario"] in scenarios
     }
     record = torch.load(model, weights_only=True)
     history = record["provenance"]["history"]
