@@ -194,13 +194,15 @@ class CfamTrainer(SingleStage):
         size = self.options.batch_size
         totals: dict[str, float] = {"loss_d": 0.0, "loss_g": 0.0}
         batches = 0
-        planned = self.options.epochs * self.batches_per_epoch()
+        per_epoch = self.batches_per_epoch()
         for number, start in enumerate(range(0, order.size - 1, size)):
             batch = order[start : start + size]
             if batch.size < 2 * self.ranks.world:  # batch norm needs two samples per rank
                 continue
-            step = (self.epoch * self.batches_per_epoch()) + number
-            rate = scheduled_rate(self.options.lr_schedule, self.options.lr, step, planned)
+            step = self.epoch * per_epoch + number
+            rate = scheduled_rate(
+                self.options.lr_schedule, self.options.lr, step, self.options.epochs * per_epoch
+            )
             set_rate(self.opt_d, rate)
             set_rate(self.opt_g, rate)
             losses = self.train_step(*self._batch(self.ranks.shard(batch), train=True))
