@@ -68,7 +68,7 @@ def records(folder: Path) -> dict[str, dict[str, Any]]:
 
 
 def _save_scored(target: Path, scored: Scored) -> None:
-    deviation, curves, detail, interval_ns = scored
+    deviation, curves, detail, interval_ns, _beyond_s = scored
     assert curves is not None
     assert detail is not None
     np.savez_compressed(
@@ -123,7 +123,7 @@ def calibrated(folder: Path, per_hour: float) -> dict[str, dict[str, Any]]:
         drives: list[Scored] = []
         for path in sorted((folder / "scores").glob(f"calibrate*.{kind}.npz")):
             z = np.load(path)
-            drives.append((z["deviation"], z["curves"], z["detail"], int(z["interval_ns"])))
+            drives.append((z["deviation"], z["curves"], z["detail"], int(z["interval_ns"]), None))
         out[kind] = {**record, "detection": detection_for(record, drives, per_hour, 10)}
     return out
 
