@@ -2,6 +2,7 @@
 evaluation.
 
     python bench/calibration_dev.py [--variants compact shuttle] [--false-alarms-per-hour 1]
+                                    [--candidates]
 
 Needs each variant's trained models from ``bench/generalisation.py`` (its ``models/``). Once
 per variant, into ``bench/_data/generalisation/<variant>/``: simulates eight 120 s nominal
@@ -12,8 +13,10 @@ with the code as it is, calibrates both monitors on the calibration drives exact
 ``calibrate`` does and prints per variant: the incidents on the development drives (every
 channel together, as the report counts them) beside the rate calibration predicted, each
 channel's alarms, and event recall and median latency of each channel on its own fault
-class. The generalisation bench's unseen nominal drives are never read here: they stay the
-test set of a change tuned on these.
+class. ``--candidates`` also prints every CUSUM candidate of each channel on the calibration
+drives, with the alarms the drives left out in turn raised under it. The generalisation
+bench's unseen nominal drives are never read here: they stay the test set of a change tuned
+on these.
 """
 
 from __future__ import annotations
@@ -28,12 +31,19 @@ import torch
 
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.calibration import Scored, detection_for, scorer
+from anomon_forensics.detection import alarm_rate
+from anomon_forensics.detection.calibrate import (
+    DEVIATION_SHARE,
+    MONITOR_SHARE,
+    resolution_floor,
+)
 from anomon_forensics.detection.channels import (
     DetectionOptions,
     deviation_channel,
     sensor_channel,
 )
 from anomon_forensics.detection.incidents import find_incidents
+from anomon_forensics.detection.sensor import cross_fitted_scores
 from anomon_forensics.detection.triggers import alarm_runs
 from anomon_forensics.drive import DriveOptions
 from anomon_forensics.evaluation.metrics import event_outcome
@@ -204,6 +214,40 @@ def measure(folder: Path, found: dict[str, dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def print_candidates(vehicle: str, folder: Path, per_hour: float) -> None:
+    """Every CUSUM candidate of each monitor's channels on the calibration drives, as
+    calibration weighs them, with the alarms the drives left out in turn raised under it and
+    whether they contradict its fitted tail; ``*`` marks the rule calibration keeps."""
+    channel_share = per_hour * MONITOR_SHARE * DEVIATION_SHARE  # calibrate's split
+    for kind, record in calibrated(folder, per_hour).items():
+        found = [np.load(p) for p in sorted((folder / "scores").glob(f"calibrate*.{kind}.npz"))]
+        interval = int(np.median([int(z["interval_ns"]) for z in found]))
+        channels = {
+            "deviation": ([z["deviation"] for z in found], resolution_floor(record)),
+            "sensor": (
+                cross_fitted_scores([z["curves"] for z in found], [z["detail"] for z in found]),
+                0.0,
+            ),
+        }
+        for channel, (scores, floor) in channels.items():
+            kept = record["detection"][channel]["cusum"]["trigger"]
+            for c in alarm_rate._fit(scores, "cusum", channel_share, floor, interval, 10):
+                check = alarm_rate._leave_one_out(
+                    scores, "cusum", c.choice, channel_share, floor, interval, 10
+                )
+                assert check is not None
+                contradicted = alarm_rate.contradicts(c.tail.rate(c.rule.level), *check)
+                mark = "*" if c.rule.as_dict() == kept else " "
+                print(
+                    f"{mark} {vehicle} {kind} {channel}: reference at the {c.choice:g} quantile "
+                    f"({c.rule.reference:.3g}), level {c.rule.level:.3g}, sensitivity "
+                    f"{alarm_rate._sensitivity(c.rule, 1e9 / interval):.3g}; drives left out "
+                    f"raised {check[0]} in {check[1]:.0f} min"
+                    + (", contradicting its tail" if contradicted else ""),
+                    flush=True,
+                )
+
+
 def line(vehicle: str, figures: dict[str, Any]) -> str:
     faults = ", ".join(
         f"{kind} {f['detected']}/{f['windows']}"
@@ -222,6 +266,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=["compact", "shuttle"])
     parser.add_argument("--false-alarms-per-hour", type=float, default=1.0)
+    parser.add_argument(
+        "--candidates",
+        action="store_true",
+        help="Also print every CUSUM candidate of each channel with its leave-one-out check.",
+    )
     args = parser.parse_args()
     lines = []
     for vehicle in args.variants:
@@ -229,6 +278,8 @@ def main() -> None:
         if not (folder / "models" / "sfam.pt").is_file():
             raise SystemExit(f"{folder}: no trained models; run bench/generalisation.py first")
         cache(folder, vehicle)
+        if args.candidates:
+            print_candidates(vehicle, folder, args.false_alarms_per_hour)
         lines.append(line(vehicle, measure(folder, calibrated(folder, args.false_alarms_per_hour))))
         print(lines[-1], flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
