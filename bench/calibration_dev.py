@@ -214,22 +214,27 @@ def measure(folder: Path, found: dict[str, dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def print_candidates(vehicle: str, folder: Path, per_hour: float) -> None:
+def print_candidates(
+    vehicle: str, folder: Path, found: dict[str, dict[str, Any]], per_hour: float
+) -> None:
     """Every CUSUM candidate of each monitor's channels on the calibration drives, as
     calibration weighs them, with the alarms the drives left out in turn raised under it and
-    whether they contradict its fitted tail; ``*`` marks the rule calibration keeps."""
-    channel_share = per_hour * MONITOR_SHARE * DEVIATION_SHARE  # calibrate's split
-    for kind, record in calibrated(folder, per_hour).items():
-        found = [np.load(p) for p in sorted((folder / "scores").glob(f"calibrate*.{kind}.npz"))]
-        interval = int(np.median([int(z["interval_ns"]) for z in found]))
+    whether they contradict its fitted tail; ``*`` marks the rule calibration kept in
+    ``found`` (:func:`calibrated`)."""
+    monitor_share = per_hour * MONITOR_SHARE  # calibrate's split of the target
+    for kind, record in found.items():
+        drives = [np.load(p) for p in sorted((folder / "scores").glob(f"calibrate*.{kind}.npz"))]
+        interval = int(np.median([int(z["interval_ns"]) for z in drives]))
+        sensor = cross_fitted_scores([z["curves"] for z in drives], [z["detail"] for z in drives])
         channels = {
-            "deviation": ([z["deviation"] for z in found], resolution_floor(record)),
-            "sensor": (
-                cross_fitted_scores([z["curves"] for z in found], [z["detail"] for z in found]),
-                0.0,
+            "deviation": (
+                [z["deviation"] for z in drives],
+                resolution_floor(record),
+                monitor_share * DEVIATION_SHARE,
             ),
+            "sensor": (sensor, 0.0, monitor_share * (1 - DEVIATION_SHARE)),
         }
-        for channel, (scores, floor) in channels.items():
+        for channel, (scores, floor, channel_share) in channels.items():
             kept = record["detection"][channel]["cusum"]["trigger"]
             for c in alarm_rate._fit(scores, "cusum", channel_share, floor, interval, 10):
                 check = alarm_rate._leave_one_out(
@@ -278,9 +283,10 @@ def main() -> None:
         if not (folder / "models" / "sfam.pt").is_file():
             raise SystemExit(f"{folder}: no trained models; run bench/generalisation.py first")
         cache(folder, vehicle)
+        found = calibrated(folder, args.false_alarms_per_hour)
         if args.candidates:
-            print_candidates(vehicle, folder, args.false_alarms_per_hour)
-        lines.append(line(vehicle, measure(folder, calibrated(folder, args.false_alarms_per_hour))))
+            print_candidates(vehicle, folder, found, args.false_alarms_per_hour)
+        lines.append(line(vehicle, measure(folder, found)))
         print(lines[-1], flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text("\n".join(lines) + "\n")
