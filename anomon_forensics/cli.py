@@ -480,7 +480,7 @@ def train_sfam_command(
     ] = "fast",
     epochs: Annotated[
         int, typer.Option("--epochs", help="Stage-1 epochs; the best held-back one is kept.")
-    ] = 9,
+    ] = 5,
     adversarial_epochs: Annotated[
         int, typer.Option("--adversarial-epochs", help="Stage-2 (paper) epochs.")
     ] = 0,
@@ -522,12 +522,20 @@ def train_sfam_command(
     ] = None,
     mirror: MirrorOption = False,
     lr_schedule: LrSchedule = "constant",
+    command_gain: Annotated[
+        float,
+        typer.Option(
+            "--command-gain",
+            help="Start the top layer's weights on the command this many times PyTorch's "
+            "default (1: PyTorch's; ignored with --init).",
+        ),
+    ] = 10.0,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     device: DeviceOption = "cpu",
     false_alarms_per_hour: FalseAlarmsPerHour = 1.0,
     window: WindowSize = 10,
     patience: Patience = 2,
-    min_epochs: MinEpochs = 5,
+    min_epochs: MinEpochs = 3,
     grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands M.")] = 15,
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
@@ -554,6 +562,7 @@ def train_sfam_command(
             init=str(_model_path(init, "sfam") or ""),
             mirror=mirror,
             lr_schedule=lr_schedule,
+            command_gain=command_gain,
             seed=seed,
             device=device,
             false_alarms_per_hour=false_alarms_per_hour,

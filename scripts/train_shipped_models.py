@@ -48,9 +48,13 @@ from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 CFAM_OPTIONS = CfamTrainOptions(epochs=5, lr_schedule="constant")
+# The shipped SFAM predates ``train sfam``'s command gain of 10 (and its 5 epochs): it trained
+# from PyTorch's start for up to 9 epochs, not stopping before the 5th.
 SFAM_OPTIONS = SfamTrainOptions(
     preset="fast",
     epochs=9,
+    min_epochs=5,
+    command_gain=1.0,
     adversarial_epochs=0,
     stride=4,
     copy_penalty=0.1,

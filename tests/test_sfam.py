@@ -320,6 +320,39 @@ def test_a_stalled_stage_one_moves_on_to_the_adversarial_stage(nominal_drive: Pa
     assert without_stage_two.epoch == 3
 
 
+def test_the_command_gain_scales_only_the_top_layers_weights_on_the_command(
+    nominal_drive: Path, tmp_path: Path
+) -> None:
+    """Same seed, gain 10 against 1: the top ConvLSTM's column on the tiled command is ten
+    times larger, every other weight is equal; the predictions then follow the command more."""
+    frames = load_frames([nominal_drive], (24, 16))
+    options = SfamTrainOptions(preset="small", quiet=True)
+    plain = SfamTrainer(frames, options)
+    scaled = SfamTrainer(frames, replace(options, command_gain=10.0))
+    config = plain.config
+    top, command = config.layers - 1, 2 * config.channels[-1]
+    for name, value in plain.model.state_dict().items():
+        other = scaled.model.state_dict()[name]
+        if name == f"lstm.{top}.weight":
+            torch.testing.assert_close(other[:, command], 10 * value[:, command])
+            rest = [c for c in range(value.shape[1]) if c != command]
+            torch.testing.assert_close(other[:, rest], value[:, rest], rtol=0, atol=0)
+        else:
+            torch.testing.assert_close(other, value, rtol=0, atol=0)
+    frames_in, actions, _, _ = plain.batch(plain.val_ends[:4])
+
+    def effect(trainer: SfamTrainer) -> float:
+        """Mean change of the prediction from command -1 to +1."""
+        with torch.no_grad():
+            low, _ = trainer.model(frames_in, torch.cat([actions[:, :4], -torch.ones(4, 1)], 1))
+            high, _ = trainer.model(frames_in, torch.cat([actions[:, :4], torch.ones(4, 1)], 1))
+        return float((high - low).abs().mean())
+
+    assert effect(scaled) > effect(plain)
+    with pytest.raises(UsageError, match="--command-gain"):
+        train_sfam([nominal_drive], tmp_path / "s.pt", replace(options, command_gain=0.0))
+
+
 def test_a_run_can_start_from_another_models_weights(nominal_drive: Path, tmp_path: Path) -> None:
     """``init`` loads a model file's predictor before the first step: with a learning rate
     of 0 nothing moves them, so the written model holds them unchanged, and the first epoch's

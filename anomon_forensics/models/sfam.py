@@ -92,6 +92,20 @@ class PredNet(nn.Module):
             nn.Conv2d(2 * ch[i - 1], ch[i], 3, padding=1) for i in range(1, count)
         )
 
+    def scale_command_weights(self, gain: float) -> None:
+        """Multiply the top ConvLSTM's weights on the tiled command by ``gain``.
+
+        The command is one of ``3 R_3 + 1`` input channels of that convolution, and its effect
+        on the frame passes through every layer below: at PyTorch's fan-in-scaled start it is
+        too small for the gradient to find for the first epochs of training."""
+        top = self.config.layers - 1
+        command = 2 * self.config.channels[top]  # inputs: [E_3 (2 R_3), tiled u (1), R_3]
+        convolution = self.lstm[top]
+        assert isinstance(convolution, nn.Conv2d)
+        weight = convolution.weight
+        with torch.no_grad():
+            weight[:, command] *= gain
+
     def initial_state(self, batch: int, like: Tensor) -> PredNetState:
         shapes = [(batch, c, *self.config.size_at(i)) for i, c in enumerate(self.config.channels)]
         zeros = [like.new_zeros(s) for s in shapes]

@@ -63,7 +63,8 @@ STEP_S = 0.2
 class SfamTrainOptions(TrainOptions):
     preset: str = "fast"
     epochs: int = 6
-    #: The predictor learnt to follow the command only in its 4th epoch (sedan, compact).
+    #: From PyTorch's start the predictor learnt to follow the command only in its 4th epoch
+    #: (sedan, compact); ``command_gain`` 10 brings that into the first.
     min_epochs: int = 5
     adversarial_epochs: int = 1
     batch_size: int = 16
@@ -90,6 +91,9 @@ class SfamTrainOptions(TrainOptions):
     #: ``constant`` or ``cosine`` (``schedule.py``): the predictor's rate over each stage's
     #: planned steps.
     lr_schedule: str = "constant"
+    #: The top ConvLSTM's weights on the command start this many times PyTorch's default
+    #: (``PredNet.scale_command_weights``; 1: the default; unused with ``init``).
+    command_gain: float = 1.0
 
 
 def sequence_ends(frames: FrameSet, stride: int = 1, history: int = 4) -> npt.NDArray[np.int64]:
@@ -131,6 +135,8 @@ class SfamTrainer:
         self.model = PredNet(self.config)
         if options.init:
             self.model.load_state_dict(initial_weights(Path(options.init), self.config))
+        else:
+            self.model.scale_command_weights(options.command_gain)
         self.model = self.model.to(self.device)
         # What stage-1 steps run through: the loss around the predictor, its gradients
         # averaged over the ranks when distributed (``distributed.py``).
@@ -388,6 +394,8 @@ def train_sfam(
         raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
     if options.lr_schedule not in SCHEDULES:
         raise UsageError(f"--lr-schedule must be one of {', '.join(SCHEDULES)}")
+    if not options.command_gain > 0:
+        raise UsageError("--command-gain must be more than 0")
     if join_process_group(options.device).distributed and options.adversarial_epochs:
         raise UsageError(
             "the adversarial stage runs in one process: start train sfam without torchrun, "
