@@ -84,6 +84,16 @@ def test_train_sfam_refuses_a_wrong_init_before_reading_the_logs(
     assert not out.exists()
 
 
+@pytest.mark.parametrize("gain", ["0", "-1"])
+def test_train_sfam_refuses_a_command_gain_that_is_not_positive(gain: str, tmp_path: Path) -> None:
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(b"not a log")
+    out = tmp_path / "sfam.pt"
+    code, _, err = run("train", "sfam", str(damaged), "--out", str(out), "--command-gain", gain)
+    one_line_error(code, err, "--command-gain must be more than 0")  # before the log is read
+    assert not out.exists()
+
+
 def test_missing_path(tmp_path: Path) -> None:
     code, _, err = run("inspect", str(tmp_path / "nope.mcap"))
     one_line_error(code, err, "nope.mcap", "no such file")
