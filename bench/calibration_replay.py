@@ -2,7 +2,7 @@
 
     python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
                                        [--nominal-minutes 16] [--candidates]
-                                       [--exponential-tail]
+                                       [--exponential-tail] [--calibration-minutes 8 16 32]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
 scores takes seconds. This bench scores each drive once (cached under
@@ -18,7 +18,10 @@ to the unseen drives exactly as ``evaluate`` does, printing per vehicle and chan
 ``--candidates`` also prints, per monitor, every CUSUM rule its deviation channel chose from
 (reference quantile, episodes, whether a tail was fitted, its shape, the level and the
 sensitivity); ``--exponential-tail`` calibrates with every tail fitted as exponential (shape
-0) instead of a generalized Pareto one, to see what the shape's estimate decides.
+0) instead of a generalized Pareto one, to see what the shape's estimate decides;
+``--calibration-minutes`` calibrates a variant on that much of its nominal driving (its
+first 8 minutes are those ``bench/generalisation.py`` calibrated on; more are simulated from
+the next seeds), each figure in turn, to see how much driving a target needs.
 
 Vehicles and drives: ``shipped`` is the simulator's default car with the shipped monitors,
 the calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
@@ -82,7 +85,10 @@ class Drive:
 
 
 def vehicle_sets(
-    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...] = ("cfam", "sfam")
+    vehicle: str,
+    nominal_minutes: float,
+    monitors: tuple[str, ...] = ("cfam", "sfam"),
+    calibration_minutes: float = 8.0,
 ) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
     """The vehicle's model files of ``monitors``, calibration drives and evaluation drives
     (None: the variant has no trained models yet)."""
@@ -105,7 +111,7 @@ def vehicle_sets(
     models = {k: p for k, p in models.items() if p.is_file()}
     if not models:
         return None
-    sets = generalisation.drives(folder, vehicle, nominal_minutes, 2)
+    sets = generalisation.drives(folder, vehicle, nominal_minutes, 2, calibration_minutes)
     return models, sets["calibration"], sets["evaluation"]
 
 
@@ -160,12 +166,15 @@ def load_cached(path: Path) -> Drive:
 
 
 def scored(
-    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...] = ("cfam", "sfam")
+    vehicle: str,
+    nominal_minutes: float,
+    monitors: tuple[str, ...] = ("cfam", "sfam"),
+    calibration_minutes: float = 8.0,
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
     """Per monitor: its record and its calibration drives' scores (each scored alone, as
     ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
     as ``evaluate`` does). Cached."""
-    sets = vehicle_sets(vehicle, nominal_minutes, monitors)
+    sets = vehicle_sets(vehicle, nominal_minutes, monitors, calibration_minutes)
     if sets is None:
         return None
     paths, calibration, evaluation = sets
@@ -247,8 +256,9 @@ def replay(
     nominal_minutes: float,
     sfam_pooling_s: float = 0.0,
     monitors: tuple[str, ...] = ("cfam", "sfam"),
+    calibration_minutes: float = 8.0,
 ) -> list[dict[str, Any]]:
-    found = scored(vehicle, nominal_minutes, monitors)
+    found = scored(vehicle, nominal_minutes, monitors, calibration_minutes)
     if found is None:
         print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
         return []
@@ -329,12 +339,14 @@ def replay(
     return rows
 
 
-def print_candidates(vehicle: str, nominal_minutes: float, monitors: tuple[str, ...]) -> None:
+def print_candidates(
+    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...], calibration_minutes: float
+) -> None:
     """Every CUSUM candidate of each monitor's deviation channel, as calibration weighs them
     (the scores are those :func:`replay` cached)."""
     from anomon_forensics.detection import alarm_rate
 
-    found = scored(vehicle, nominal_minutes, monitors)
+    found = scored(vehicle, nominal_minutes, monitors, calibration_minutes)
     if found is None:
         return
     for name, part in found[0].items():
@@ -375,6 +387,13 @@ def main() -> None:
         default=[0.0],
         help="pool SFAM's curves over this many seconds before its deviation (each in turn)",
     )
+    parser.add_argument(
+        "--calibration-minutes",
+        type=float,
+        nargs="+",
+        default=[8.0],
+        help="calibrate on this much nominal driving of the variant, 120 s drives (each in turn)",
+    )
     parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
     parser.add_argument("--candidates", action="store_true")
     parser.add_argument("--exponential-tail", action="store_true")
@@ -384,11 +403,19 @@ def main() -> None:
         from anomon_forensics.detection import tail
 
         tail.fit_gpd = lambda excess: (0.0, float(np.mean(excess)))  # type: ignore[assignment]
-    for vehicle, seconds in ((v, s) for v in args.vehicles for s in args.sfam_pooling_s):
+    settings = [
+        (v, s, c)
+        for v in args.vehicles
+        for s in args.sfam_pooling_s
+        for c in args.calibration_minutes
+    ]
+    for vehicle, seconds, calibrating in settings:
         per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
-        rows = replay(vehicle, per_hour, minutes, seconds, monitors)
+        rows = replay(vehicle, per_hour, minutes, seconds, monitors, calibrating)
         if len(args.sfam_pooling_s) > 1 or seconds > 0:
             print(f"{vehicle}: SFAM curves pooled over {seconds:g} s", flush=True)
+        if len(args.calibration_minutes) > 1 or calibrating != 8.0:
+            print(f"{vehicle}: calibrated on {calibrating:g} min of nominal driving", flush=True)
         for row in rows:
             latency = row["median_latency_s"]
             low, high = row["interval"]
@@ -406,7 +433,7 @@ def main() -> None:
             if row["note"]:
                 print(f"         note: {row['note']}")
         if args.candidates:
-            print_candidates(vehicle, minutes, monitors)
+            print_candidates(vehicle, minutes, monitors, calibrating)
         channels = [r for r in rows if not r["channel"].endswith("-sensor")]
         if channels:
             alarms = sum(r["false_alarms"] for r in channels)

@@ -1,15 +1,16 @@
 """Detection on vehicles the tool was not tuned on: train, calibrate and evaluate per variant.
 
     python bench/generalisation.py [--variants compact shuttle van sedan] [--nominal-minutes 16]
-                                   [--collect-only]
+                                   [--calibration-minutes 8] [--collect-only]
 
 For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 ``bench/_data/generalisation/<variant>/``, with the command line at its defaults throughout:
 
 1. simulates 10 minutes of nominal training driving (five 120 s drives; SFAM trains on three
    of them and two dithered ones, as the README recommends), 8 minutes of calibration
-   driving (four drives), the unseen nominal drives (``--nominal-minutes``, 120 s each) and
-   ``--fault-seeds`` 40 s drives of every fault scenario; seeds never shared between them;
+   driving (four drives; ``--calibration-minutes``), the unseen nominal drives
+   (``--nominal-minutes``, 120 s each) and ``--fault-seeds`` 40 s drives of every fault
+   scenario; seeds never shared between them;
 2. ``train cfam``, ``train sfam``, ``train regressor`` and ``train motion`` with no options,
    timing the two monitors' training;
 3. ``calibrate`` on the calibration drives (never tuned on the unseen ones);
@@ -54,6 +55,8 @@ CLI = str(Path(sys.executable).with_name("anomon-forensics"))
 OWN = {"controller": ("cfam", "regressor"), "system": ("sfam", "motion"), "sensor": ("sensor", "")}
 CHANNELS = ("cfam", "sfam", "sensor")
 #: Ends the tables this bench writes into ``bench/results.md``; the text after it is kept.
+#: Nominal driving ``calibrate`` reads, in 120 s drives (seeds 2000 on).
+CALIBRATION_MINUTES = 8.0
 END_OF_TABLES = "\n<!-- end of the tables bench/generalisation.py writes -->\n"
 
 
@@ -64,7 +67,13 @@ def run(*args: str) -> str:
     return result.stdout
 
 
-def drives(folder: Path, vehicle: str, nominal_minutes: float, fault_seeds: int) -> dict[str, Any]:
+def drives(
+    folder: Path,
+    vehicle: str,
+    nominal_minutes: float,
+    fault_seeds: int,
+    calibration_minutes: float = CALIBRATION_MINUTES,
+) -> dict[str, Any]:
     """Simulate (once) every drive of one variant; return them by role."""
     folder.mkdir(parents=True, exist_ok=True)
 
@@ -79,7 +88,10 @@ def drives(folder: Path, vehicle: str, nominal_minutes: float, fault_seeds: int)
 
     train = [make(f"train{s}", "nominal", s, 120.0) for s in range(1000, 1005)]
     dithered = [make(f"dither{s}", "nominal", s, 120.0, 0.15) for s in range(1100, 1102)]
-    calibration = [make(f"calibrate{s}", "nominal", s, 120.0) for s in range(2000, 2004)]
+    calibrating = max(1, round(calibration_minutes / 2))
+    calibration = [
+        make(f"calibrate{s}", "nominal", s, 120.0) for s in range(2000, 2000 + calibrating)
+    ]
     count = max(1, round(nominal_minutes / 2))
     unseen = [make(f"nominal{s}", "nominal", s, 120.0) for s in range(3000, 3000 + count)]
     faults = [
@@ -112,7 +124,7 @@ def predicted_per_hour(model: Path) -> float:
 def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
     folder = DATA / vehicle
     measured_at = commit()  # a variant takes the better part of an hour: the code at its start
-    sets = drives(folder, vehicle, args.nominal_minutes, args.fault_seeds)
+    sets = drives(folder, vehicle, args.nominal_minutes, args.fault_seeds, args.calibration_minutes)
     models = folder / "models"
     models.mkdir(exist_ok=True)
     # Trained models are kept, with their training times, so a rerun only evaluates again.
@@ -325,6 +337,12 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=["compact", "shuttle", "van", "sedan"])
     parser.add_argument("--nominal-minutes", type=float, default=16.0)
     parser.add_argument("--fault-seeds", type=int, default=2)
+    parser.add_argument(
+        "--calibration-minutes",
+        type=float,
+        default=CALIBRATION_MINUTES,
+        help="nominal driving calibrate reads, in 120 s drives",
+    )
     parser.add_argument(
         "--collect-only",
         action="store_true",
