@@ -60,6 +60,7 @@ from anomon_forensics.pipeline import analyze_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
+from generalisation import CALIBRATION_MINUTES  # noqa: E402
 from sfam_pooling import pooled_deviation  # noqa: E402
 
 CACHE = ROOT / "bench" / "_data" / "replay"
@@ -88,7 +89,7 @@ def vehicle_sets(
     vehicle: str,
     nominal_minutes: float,
     monitors: tuple[str, ...] = ("cfam", "sfam"),
-    calibration_minutes: float = 8.0,
+    calibration_minutes: float = CALIBRATION_MINUTES,
 ) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
     """The vehicle's model files of ``monitors``, calibration drives and evaluation drives
     (None: the variant has no trained models yet)."""
@@ -169,7 +170,7 @@ def scored(
     vehicle: str,
     nominal_minutes: float,
     monitors: tuple[str, ...] = ("cfam", "sfam"),
-    calibration_minutes: float = 8.0,
+    calibration_minutes: float = CALIBRATION_MINUTES,
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
     """Per monitor: its record and its calibration drives' scores (each scored alone, as
     ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
@@ -256,7 +257,7 @@ def replay(
     nominal_minutes: float,
     sfam_pooling_s: float = 0.0,
     monitors: tuple[str, ...] = ("cfam", "sfam"),
-    calibration_minutes: float = 8.0,
+    calibration_minutes: float = CALIBRATION_MINUTES,
 ) -> list[dict[str, Any]]:
     found = scored(vehicle, nominal_minutes, monitors, calibration_minutes)
     if found is None:
@@ -391,7 +392,7 @@ def main() -> None:
         "--calibration-minutes",
         type=float,
         nargs="+",
-        default=[8.0],
+        default=[CALIBRATION_MINUTES],
         help="calibrate on this much nominal driving of the variant, 120 s drives (each in turn)",
     )
     parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
@@ -414,7 +415,7 @@ def main() -> None:
         rows = replay(vehicle, per_hour, minutes, seconds, monitors, calibrating)
         if len(args.sfam_pooling_s) > 1 or seconds > 0:
             print(f"{vehicle}: SFAM curves pooled over {seconds:g} s", flush=True)
-        if len(args.calibration_minutes) > 1 or calibrating != 8.0:
+        if len(args.calibration_minutes) > 1 or calibrating != CALIBRATION_MINUTES:
             print(f"{vehicle}: calibrated on {calibrating:g} min of nominal driving", flush=True)
         for row in rows:
             latency = row["median_latency_s"]

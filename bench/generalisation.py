@@ -54,9 +54,9 @@ CLI = str(Path(sys.executable).with_name("anomon-forensics"))
 #: The channel meant to catch each fault class, and its baseline.
 OWN = {"controller": ("cfam", "regressor"), "system": ("sfam", "motion"), "sensor": ("sensor", "")}
 CHANNELS = ("cfam", "sfam", "sensor")
-#: Ends the tables this bench writes into ``bench/results.md``; the text after it is kept.
 #: Nominal driving ``calibrate`` reads, in 120 s drives (seeds 2000 on).
 CALIBRATION_MINUTES = 8.0
+#: Ends the tables this bench writes into ``bench/results.md``; the text after it is kept.
 END_OF_TABLES = "\n<!-- end of the tables bench/generalisation.py writes -->\n"
 
 
