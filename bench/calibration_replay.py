@@ -3,6 +3,7 @@
     python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
                                        [--nominal-minutes 16] [--candidates]
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
+                                       [--folds [--fold-minutes 8]] [--latency-cost]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
 scores takes seconds. This bench scores each drive once (cached under
@@ -23,6 +24,19 @@ sensitivity); ``--exponential-tail`` calibrates with every tail fitted as expone
 first 8 minutes are those ``bench/generalisation.py`` calibrated on; more are simulated from
 the next seeds), each figure in turn, to see how much driving a target needs.
 
+``--folds`` measures calibration on far more nominal driving than a variant's unseen drives
+hold, without reading them: the ``--calibration-minutes`` of calibration driving are cut
+into folds of ``--fold-minutes``; each fold calibrates, and its rules count their false
+alarms on the rest (32 minutes in 8-minute folds: four calibrations, each met by 24 minutes
+it never saw). Printed per fold and channel, and for all folds together: the predicted rate
+against the measured one.
+
+``--latency-cost`` asks whether a latency target is the score's limit or the calibration's:
+for each deviation channel, the highest CUSUM level (over the references calibration chooses
+from) at which every unseen fault of its own class alarms within the target latency (0.5 s
+for controller faults, 1.0 s for actuator faults), and what that level costs in nominal
+episodes per hour of the ``--calibration-minutes`` of calibration driving.
+
 Vehicles and drives: ``shipped`` is the simulator's default car with the shipped monitors,
 the calibration drives of ``anomon_forensics.shipped`` and the evaluation set of
 ``bench/evaluation.py``; the others are the variants of ``bench/generalisation.py``, whose
@@ -38,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -49,6 +64,8 @@ import numpy.typing as npt
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
 from anomon_forensics.detection.channels import SensorChannel, SensorPart
+from anomon_forensics.detection.coverage import beyond_range
+from anomon_forensics.detection.tail import poisson_upper
 from anomon_forensics.detection.triggers import TriggerRule
 from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.evaluation.metrics import event_outcome
@@ -171,10 +188,11 @@ def scored(
     nominal_minutes: float,
     monitors: tuple[str, ...] = ("cfam", "sfam"),
     calibration_minutes: float = CALIBRATION_MINUTES,
+    with_unseen: bool = True,
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]] | None:
     """Per monitor: its record and its calibration drives' scores (each scored alone, as
     ``calibrate`` does); and per monitor the evaluation drives' scores (scored together,
-    as ``evaluate`` does). Cached."""
+    as ``evaluate`` does; none without ``with_unseen``). Cached."""
     sets = vehicle_sets(vehicle, nominal_minutes, monitors, calibration_minutes)
     if sets is None:
         return None
@@ -190,7 +208,7 @@ def scored(
                 save_cached(cache, score_log(log, {name: loaded[name]}, (name,))[name])
             monitors[name]["calibration"].append(load_cached(cache))
     unseen: dict[str, list[Drive]] = {k: [] for k in records}
-    for log in evaluation:
+    for log in evaluation if with_unseen else []:
         # A monitor scored alone reads the log at its own frame interval: kept apart.
         together = "evaluation" if len(records) > 1 else f"evaluation-{next(iter(records))}-alone"
         caches = {k: folder / together / k / f"{log.stem}.npz" for k in records}
@@ -268,6 +286,17 @@ def replay(
         part = monitors["sfam"]
         part["calibration"] = [pooled(d, sfam_pooling_s) for d in part["calibration"]]
         unseen["sfam"] = [pooled(d, sfam_pooling_s) for d in unseen["sfam"]]
+    return calibrated_rows(vehicle, monitors, unseen, per_hour)
+
+
+def calibrated_rows(
+    vehicle: str,
+    monitors: dict[str, dict[str, Any]],
+    unseen: dict[str, list[Drive]],
+    per_hour: float,
+) -> list[dict[str, Any]]:
+    """Calibrate each monitor on its ``calibration`` drives as ``calibrate`` does and apply its
+    triggers to the ``unseen`` drives as ``evaluate`` does: one row per channel."""
     from anomon_forensics.detection.sensor import SensorNorm
 
     rows = []
@@ -298,6 +327,14 @@ def replay(
             channels = [ChannelScores.of(s, r) for s, r in zip(scores, rules, strict=True)]
             label = name if channel == "deviation" else f"{name}-sensor"
             estimate = stored["false_alarms"]
+            # Nominal alarms whose evidence lies mostly where the drive steers beyond the
+            # monitor's training range (``detection.coverage``), where its curves extrapolate.
+            beyond = sum(
+                beyond_range(d.recorded[first : last + 1], record).mean() > 0.5
+                for d, c in zip(evaluated, channels, strict=True)
+                if not d.faults
+                for first, last in c.runs
+            )
             if channel == "sensor":
                 sensor_parts.append(
                     [SensorPart(name, sc, r) for sc, r in zip(scores, rules, strict=True)]
@@ -313,31 +350,179 @@ def replay(
                     "interval": [estimate["low"], estimate["high"]],
                     "supported": estimate["supported"],
                     "note": estimate["note"],
+                    "beyond_range": int(beyond),
                     **_outcomes(
                         evaluated, channels, OWN_CLASS[name if channel == "deviation" else "sensor"]
                     ),
                 }
             )
-    if sensor_parts:  # the channel alarms when any monitor's part does, as in ``analyze``
+    if not sensor_parts:
+        return rows
+    part_rows = [r for r in rows if r["channel"].endswith("-sensor")]
+    aligned = all(
+        len({p.score.size for p in parts}) == 1 for parts in zip(*sensor_parts, strict=True)
+    )
+    if aligned:  # the channel alarms when any monitor's part does, as in ``analyze``
         drives = next(iter(unseen.values()))
         either = [
             ChannelScores.of_channel(SensorChannel(list(parts)))
             for parts in zip(*sensor_parts, strict=True)
         ]
+        outcomes = _outcomes(drives, either, "sensor")
+    else:  # monitors scored apart (calibration drives): at most the parts' alarms summed
+        outcomes = {**part_rows[0], "false_alarms": sum(r["false_alarms"] for r in part_rows)}
+    rows.append(
+        {
+            **outcomes,
+            "vehicle": vehicle,
+            "channel": "sensor",
+            "rule": "any part" if aligned else "parts summed",
+            "beyond_range": sum(r["beyond_range"] for r in part_rows),
+            "sensitivity": float("nan"),
+            "predicted_per_hour": sensor_predicted,
+            "interval": [float("nan"), float("nan")],
+            "supported": all(r["supported"] for r in part_rows),
+            "note": "",
+        }
+    )
+    return rows
+
+
+def folds(
+    vehicle: str,
+    per_hour: float,
+    nominal_minutes: float,
+    monitors: tuple[str, ...],
+    calibration_minutes: float,
+    fold_minutes: float = CALIBRATION_MINUTES,
+) -> None:
+    """The variant's ``calibration_minutes`` of calibration driving cut into folds of
+    ``fold_minutes``: each fold calibrates, and the false alarms are counted on the
+    rest, so that a calibration's predicted rate meets many more nominal minutes than one
+    variant's unseen drives hold. The unseen drives are not read."""
+    found = scored(vehicle, nominal_minutes, monitors, calibration_minutes, with_unseen=False)
+    if found is None:
+        print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
+        return
+    parts = found[0]
+    size = max(1, round(fold_minutes / 2))  # 120 s drives
+    drives = min(len(p["calibration"]) for p in parts.values())
+    totals: dict[str, list[float]] = {}  # channel -> [predicted, alarms, hours] summed
+    for fold in range(drives // size):
+        inside = range(fold * size, (fold + 1) * size)
+        calibrating = {
+            name: {
+                "record": part["record"],
+                "calibration": [part["calibration"][i] for i in inside],
+            }
+            for name, part in parts.items()
+        }
+        held = {
+            name: [d for i, d in enumerate(part["calibration"][:drives]) if i not in inside]
+            for name, part in parts.items()
+        }
+        rows = calibrated_rows(vehicle, calibrating, held, per_hour)
+        channels = [r for r in rows if not r["channel"].endswith("-sensor")]
         rows.append(
             {
-                "vehicle": vehicle,
-                "channel": "sensor",
-                "rule": "any part",
-                "sensitivity": float("nan"),
-                "predicted_per_hour": sensor_predicted,
-                "interval": [float("nan"), float("nan")],
-                "supported": all(r["supported"] for r in rows if r["channel"].endswith("-sensor")),
-                "note": "",
-                **_outcomes(drives, either, "sensor"),
+                "channel": "all",
+                "predicted_per_hour": sum(r["predicted_per_hour"] for r in channels),
+                "false_alarms": sum(r["false_alarms"] for r in channels),
+                "nominal_hours": channels[0]["nominal_hours"],
+                "beyond_range": sum(r["beyond_range"] for r in rows if r["channel"] != "sensor"),
             }
         )
-    return rows
+        for row in rows:
+            total = totals.setdefault(row["channel"], [0.0, 0.0, 0.0, 0.0])
+            total[0] += row["predicted_per_hour"] * row["nominal_hours"]
+            total[1] += row["false_alarms"]
+            total[2] += row["nominal_hours"]
+            total[3] += row["beyond_range"]
+            print(
+                f"{vehicle:8} fold {fold} ({len(inside) * 2} min) {row['channel']:12} "
+                f"predicted {row['predicted_per_hour']:.2g}/h, measured {row['false_alarms']} "
+                f"in {row['nominal_hours'] * 60:.0f} min "
+                f"({row['false_alarms'] / row['nominal_hours']:.2g}/h)",
+                flush=True,
+            )
+    for channel, (expected, alarms, hours, beyond) in totals.items():
+        predicted = expected / hours
+        ratio = predicted / (alarms / hours) if alarms else math.inf
+        count = round(alarms)
+        low, high = poisson_upper(count - 1, 0.95) / hours, poisson_upper(count, 0.05) / hours
+        print(
+            f"{vehicle:8} folds together {channel:12} predicted {predicted:.2g}/h "
+            f"({expected:.1f} alarms), measured {count} in {hours * 60:.0f} min "
+            f"({count / hours:.2g}/h, 90 % interval {low if count else 0.0:.2g}-{high:.2g}): "
+            f"predicted/measured {ratio:.2g}; {beyond:.0f} mostly beyond the trained range",
+            flush=True,
+        )
+
+
+#: The latency each fault class should alarm within (the issue's targets).
+TARGET_LATENCY_S = {"controller": 0.5, "system": 1.0}
+
+
+def latency_cost(
+    vehicle: str, nominal_minutes: float, monitors: tuple[str, ...], calibration_minutes: float
+) -> None:
+    """What alarming on every fault of a deviation channel's own class within its target
+    latency costs: over the CUSUM references calibration chooses from, the highest level at
+    which every such fault of the unseen drives alarms in time, and the nominal episodes over
+    it per hour of the ``calibration_minutes`` of calibration driving (the fewest of the
+    references). A cost above the channel's budget is the score's limit, not the
+    calibration's: no level reaching the target rate catches the faults that soon."""
+    from anomon_forensics.detection.alarm_rate import CUSUM_QUANTILES, episode_peaks
+    from anomon_forensics.detection.triggers import cusum
+
+    found = scored(vehicle, nominal_minutes, monitors, calibration_minutes)
+    if found is None:
+        return
+    parts, unseen = found
+    for name, part in parts.items():
+        fault_class = OWN_CLASS[name]
+        target = TARGET_LATENCY_S[fault_class]
+        nominal = [d.deviation for d in part["calibration"]]
+        interval = int(np.median([d.interval_ns for d in part["calibration"]]))
+        hours = sum(np.isfinite(s).sum() for s in nominal) * interval / 3.6e12
+        first = nominal[: max(1, round(CALIBRATION_MINUTES / 2))]  # what calibration reads
+        pooled = np.concatenate([s[np.isfinite(s)] for s in first])
+        floor = resolution_floor(part["record"])
+        faults = [
+            (drive, fault)
+            for drive in unseen[name]
+            for fault in drive.faults
+            if fault.get("fault_class") == fault_class
+        ]
+        kinds = [*sorted({str(f.get("kind")) for _, f in faults}), "all"]
+        best: dict[str, tuple[float, float, float]] = {}  # kind -> (cost, level, reference)
+        for quantile in CUSUM_QUANTILES:
+            reference = max(floor, float(np.quantile(pooled, quantile)), 1e-12)
+            peaks = episode_peaks([cusum(s, reference) for s in nominal], 0.0)
+            needed: dict[str, list[float]] = {kind: [] for kind in kinds}
+            for drive, fault in faults:
+                statistic = cusum(drive.deviation, reference, drive.interval_ns / interval)
+                start = int(fault["start_ns"])
+                soon = (drive.stamp_ns >= start) & (drive.stamp_ns <= start + target * 1e9)
+                reached = float(statistic[soon].max(initial=0.0))
+                needed[str(fault.get("kind"))].append(reached)
+                needed["all"].append(reached)
+            for kind, levels in needed.items():
+                level = min(levels)
+                cost = float(np.count_nonzero(peaks >= level)) / hours
+                if kind not in best or cost < best[kind][0]:
+                    best[kind] = (cost, level, reference)
+        for kind, (cost, level, reference) in best.items():
+            count = len([1 for _, f in faults if kind in ("all", f.get("kind"))])
+            head = f"{vehicle:8} {name} {kind:14} alarming within {target:g} s on all {count}: "
+            if level <= 0:  # some fault gave no evidence that soon at any reference
+                print(head + "no level does (no evidence within it at any reference)")
+                continue
+            print(
+                head + f"level {level:.3g} over reference {reference:.3g}, costs {cost:.2g} "
+                f"false alarms per hour ({cost * hours:.0f} in {hours * 60:.0f} nominal min)",
+                flush=True,
+            )
 
 
 def print_candidates(
@@ -398,6 +583,19 @@ def main() -> None:
     parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
     parser.add_argument("--candidates", action="store_true")
     parser.add_argument("--exponential-tail", action="store_true")
+    parser.add_argument(
+        "--latency-cost",
+        action="store_true",
+        help="what catching every fault of a deviation channel's class within its target "
+        "latency costs in false alarms per hour of the --calibration-minutes",
+    )
+    parser.add_argument(
+        "--folds",
+        action="store_true",
+        help="cut --calibration-minutes of calibration driving into folds: each calibrates, "
+        "the rest counts its false alarms (the unseen drives are not read)",
+    )
+    parser.add_argument("--fold-minutes", type=float, default=CALIBRATION_MINUTES)
     args = parser.parse_args()
     monitors = tuple(args.monitors)
     if args.exponential_tail:
@@ -412,6 +610,12 @@ def main() -> None:
     ]
     for vehicle, seconds, calibrating in settings:
         per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
+        if args.folds:
+            folds(vehicle, per_hour, minutes, monitors, calibrating, args.fold_minutes)
+            continue
+        if args.latency_cost:
+            latency_cost(vehicle, minutes, monitors, calibrating)
+            continue
         rows = replay(vehicle, per_hour, minutes, seconds, monitors, calibrating)
         if len(args.sfam_pooling_s) > 1 or seconds > 0:
             print(f"{vehicle}: SFAM curves pooled over {seconds:g} s", flush=True)

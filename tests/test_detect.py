@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from anomon_forensics.detection import alarm_rate
 from anomon_forensics.detection.alarm_rate import calibrate_channel, contradicts, episode_peaks
 from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.detection.channels import sensor_detail
@@ -13,7 +14,14 @@ from anomon_forensics.detection.sensor import (
     curve_features,
     fit_norm,
 )
-from anomon_forensics.detection.tail import fit_gpd, fit_tail, poisson_upper, rate_interval
+from anomon_forensics.detection.tail import (
+    fit_gpd,
+    fit_tail,
+    gpd_log_likelihood,
+    gpd_scale,
+    poisson_upper,
+    rate_interval,
+)
 from anomon_forensics.detection.triggers import (
     TriggerRule,
     cusum,
@@ -148,6 +156,39 @@ def test_a_tail_that_fits_as_bounded_is_extrapolated_as_exponential() -> None:
     level = tail.level_for(0.25)
     assert level > peaks.max()
     assert tail.rate(level) == pytest.approx(0.25, rel=1e-6)
+
+
+def test_the_scale_for_a_held_shape_is_the_likelihoods_maximum() -> None:
+    rng = np.random.default_rng(7)
+    excess = rng.pareto(3.0, 40) + 1e-3
+    assert gpd_scale(excess, 0.0) == pytest.approx(excess.mean())
+    for shape in (0.2, 0.6, 1.0):
+        scale = gpd_scale(excess, shape)
+        grid = scale * np.linspace(0.5, 1.5, 2001)  # the naive path: a fine grid around it
+        values = [gpd_log_likelihood(excess, shape, s) for s in grid]
+        assert scale == pytest.approx(grid[int(np.argmax(values))], rel=1e-3)
+
+
+def test_cusum_candidates_share_the_shape_of_the_one_with_most_episodes() -> None:
+    """Each reference's own shape rests on its ten largest episodes; the calibration would
+    keep whichever happened to fit the lightest tail."""
+    rng = np.random.default_rng(8)
+    drives = [np.abs(rng.standard_t(2, 6000)) for _ in range(4)]  # heavy-tailed nominal scores
+    hours = sum(d.size for d in drives) * INTERVAL_NS / 3.6e12
+    candidates = alarm_rate._fit(drives, "cusum", 0.25, 0.0, INTERVAL_NS, 10)
+    fitted = [c for c in candidates if c.tail.fitted]
+    assert len(fitted) >= 2
+    most = max(fitted, key=lambda c: (c.tail.peaks.size, -c.choice))
+    own = fit_tail(episode_peaks(most.statistics, 0.0), hours)
+    own_shapes = {fit_tail(episode_peaks(c.statistics, 0.0), hours).shape for c in fitted}
+    assert len(own_shapes) > 1  # the references alone disagree
+    for candidate in fitted:
+        assert candidate.tail.shape == pytest.approx(own.shape)
+        alone = fit_tail(episode_peaks(candidate.statistics, 0.0), hours).with_shape(own.shape)
+        assert candidate.tail.scale == pytest.approx(alone.scale)
+        assert candidate.rule.level == pytest.approx(max(1.0, alone.level_for(0.25)))
+    (one,) = alarm_rate._fit(drives, "cusum", 0.25, 0.0, INTERVAL_NS, 10, most.choice)
+    assert one.rule == most.rule  # one choice alone is fitted as among all of them
 
 
 def test_poisson_upper_bound() -> None:

@@ -8,22 +8,30 @@ be fitted (enough episodes to extrapolate) are preferred to those set above the 
 by a margin, and rules a fault can set off to those it cannot: a rule alarming only on scores
 beyond the channel's ``reach`` (for a monitor, its candidate grid's span: no recorded command
 inside the grid lies farther from the curve's minimum) would never fire, whatever its
-estimate says. The estimate is stored with a 90 % interval (whole drives resampled, so that
-a tail that one drive's roads hold is seen as the chance it is), the minutes of driving it
-rests on, and a leave-one-drive-out check (each drive in turn is left out, the rest
-calibrate, and its alarms are counted). Where the drives left out raised more alarms than the
-fitted tail makes plausible (a one-sided Poisson test at :data:`HELD_OUT_SIGNIFICANCE`), the
-tail is contradicted by driving it was not fitted on: the expected rate is then the one seen
-on those drives, with its Poisson interval, and the tail's own figure is kept beside it. It is
-called supported only where a tail was fitted, its interval stays within
-:data:`SUPPORT_FACTOR` of the target, and the drives left out agree.
+estimate says.
+
+The CUSUM candidates share one tail shape: that of the candidate with the most episodes. Each
+candidate's own shape rests on its ten largest episodes and comes out anywhere from 0 to the
+cap, so the candidate alarming soonest was mostly the one whose few exceedances happened to
+fit a light tail, and its level did not hold on driving it had not seen (``bench/results.md``,
+"Calibration met by the rest of the calibration driving"); each keeps its own scale.
+
+The estimate is stored with a 90 % interval (whole drives resampled, so that a tail that one
+drive's roads hold is seen as the chance it is), the minutes of driving it rests on, and a
+leave-one-drive-out check (each drive in turn is left out, the rest calibrate, and its alarms
+are counted). Where the drives left out raised more alarms than the fitted tail makes
+plausible (a one-sided Poisson test at :data:`HELD_OUT_SIGNIFICANCE`), the tail is
+contradicted by driving it was not fitted on: the expected rate is then the one seen on those
+drives, with its Poisson interval, and the tail's own figure is kept beside it. It is called
+supported only where a tail was fitted, its interval stays within :data:`SUPPORT_FACTOR` of
+the target, and the drives left out agree.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -148,10 +156,41 @@ def _cusum_candidate(
     reference = max(floor, float(np.quantile(pooled, quantile)), 1e-12)
     statistics = [cusum(s, reference) for s in scores]
     tail = fit_tail(episode_peaks(statistics, 0.0), hours)
-    level = max(MIN_CUSUM_LEVEL, tail.level_for(per_hour))
-    return _Candidate(
-        TriggerRule("cusum", reference, level, interval_ns=ns), quantile, tail, statistics, 0.0
+    return _with_tail(
+        _Candidate(
+            TriggerRule("cusum", reference, 0.0, interval_ns=ns), quantile, tail, statistics, 0.0
+        ),
+        tail,
+        per_hour,
     )
+
+
+def _with_tail(candidate: _Candidate, tail: TailFit, per_hour: float) -> _Candidate:
+    """The CUSUM candidate with ``tail`` and the level it sets for ``per_hour``."""
+    level = max(MIN_CUSUM_LEVEL, tail.level_for(per_hour))
+    return replace(candidate, rule=replace(candidate.rule, level=level), tail=tail)
+
+
+def _shape_source(candidates: list[_Candidate]) -> _Candidate | None:
+    """The fitted candidate with the most episodes (of equal counts, the lowest reference):
+    None where fewer than two are fitted and there is nothing to share."""
+    fitted = [c for c in candidates if c.tail.fitted]
+    if len(fitted) < 2:
+        return None
+    return max(fitted, key=lambda c: (c.tail.peaks.size, -c.choice))
+
+
+def _shared_shape(candidates: list[_Candidate], per_hour: float) -> list[_Candidate]:
+    """The CUSUM candidates with one tail shape: that of the fitted candidate with the most
+    episodes (of equal counts, the lowest reference), each keeping its own scale."""
+    source = _shape_source(candidates)
+    if source is None:
+        return candidates
+    shape = source.tail.shape
+    return [
+        _with_tail(c, c.tail.with_shape(shape), per_hour) if c.tail.fitted else c
+        for c in candidates
+    ]
 
 
 def _kofn_candidate(
@@ -189,8 +228,15 @@ def _fit(
     """Every candidate of ``rule`` (only ``choice``, a quantile or k, when given)."""
     hours = sum(_hours(s, interval_ns) for s in scores)
     if rule == "cusum":
-        quantiles = CUSUM_QUANTILES if choice is None else (choice,)
-        return [_cusum_candidate(scores, q, per_hour, hours, floor, interval_ns) for q in quantiles]
+        # Every reference is fitted, even for one choice: the shape they share depends on all.
+        candidates = _shared_shape(
+            [
+                _cusum_candidate(scores, q, per_hour, hours, floor, interval_ns)
+                for q in CUSUM_QUANTILES
+            ],
+            per_hour,
+        )
+        return [c for c in candidates if choice is None or c.choice == choice]
     ks = range(1, window + 1) if choice is None else (int(choice),)
     return [_kofn_candidate(scores, k, window, per_hour, hours, floor, interval_ns) for k in ks]
 
@@ -251,7 +297,11 @@ def calibrate_channel(
         (episode_peaks([s], best.episode_base), _hours(d, interval_ns))
         for s, d in zip(best.statistics, drives, strict=True)
     ]
-    low, high = rate_interval(per_drive, level)
+    source = _shape_source(candidates) if rule == "cusum" and tail.fitted else None
+    shape_from = None
+    if source is not None:  # the interval refits the shape as the level's was: shared
+        shape_from = [episode_peaks([s], source.episode_base) for s in source.statistics]
+    low, high = rate_interval(per_drive, level, shape_from=shape_from)
     check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
     tail_rate = None
     if check is not None and contradicts(expected, *check):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -84,6 +84,28 @@ def fit_gpd(excess: FloatArray) -> tuple[float, float]:
     return shape, scale
 
 
+def gpd_scale(excess: FloatArray, shape: float) -> float:
+    """The maximum-likelihood scale of a GPD of a given ``shape >= 0`` fitted to ``excess (E,)
+    > 0``: the mean for the exponential; otherwise the one root of the likelihood's score
+    ``(1 + 1/shape) * sum(t / (1 + t)) = E`` with ``t = shape * excess / scale``, whose left
+    side falls from ``E (1 + 1/shape)`` to 0 as the scale grows, found by bisection of its
+    logarithm."""
+    excess = np.asarray(excess, dtype=np.float64)
+    mean = float(excess.mean())
+    if shape < 1e-9:
+        return mean
+
+    def surplus(scale: float) -> float:
+        t = shape * excess / scale
+        return float((1.0 + 1.0 / shape) * (t / (1.0 + t)).sum()) - excess.size
+
+    low, high = math.log(mean * 1e-6), math.log(mean * 1e6)
+    for _ in range(100):
+        middle = (low + high) / 2
+        low, high = (middle, high) if surplus(math.exp(middle)) > 0 else (low, middle)
+    return math.exp((low + high) / 2)
+
+
 def gpd_survival(excess: FloatArray | float, shape: float, scale: float) -> FloatArray:
     """P(X > excess) under GPD(shape, scale); ``excess >= 0``."""
     x = np.maximum(np.asarray(excess, dtype=np.float64), 0.0)
@@ -109,6 +131,14 @@ class TailFit:
     @property
     def fitted(self) -> bool:
         return self.exceedances >= MIN_EXCEEDANCES
+
+    def with_shape(self, shape: float) -> TailFit:
+        """The same exceedances fitted with the tail's shape held at ``shape >= 0``: only the
+        scale is estimated again (an unfitted tail is returned as it is)."""
+        if not self.fitted:
+            return self
+        excess = self.peaks[self.peaks > self.base] - self.base
+        return replace(self, shape=shape, scale=gpd_scale(excess, shape))
 
     def rate(self, level: float) -> float:
         """Episodes per hour whose peak exceeds ``level``. Without a fitted tail, the
@@ -188,12 +218,15 @@ def rate_interval(
     coverage: float = 0.9,
     resamples: int = 200,
     seed: int = 0,
+    shape_from: Sequence[FloatArray] | None = None,
 ) -> tuple[float, float]:
     """A bootstrap interval of the rate of episodes over ``level`` from ``drives``, each its
     episode peaks and hours. With two drives or more, whole drives are resampled; with one,
     its episodes (their number Poisson about the observed one). The tail is fitted again
-    each time. Where no tail can be fitted, the exact Poisson interval of the count over the
-    level, so that a level above every peak seen is not called safe."""
+    each time. ``shape_from``: per drive, the episode peaks of another statistic whose tail
+    gives this one its shape (``alarm_rate``'s shared shape): resampled with the same drives,
+    it gives the shape each time. Where no tail can be fitted, the exact Poisson interval of
+    the count over the level, so that a level above every peak seen is not called safe."""
     rng = np.random.default_rng(seed)
     peaks = np.concatenate([p for p, _ in drives]) if drives else np.zeros(0)
     hours = sum(h for _, h in drives)
@@ -203,14 +236,28 @@ def rate_interval(
         low = poisson_upper(count - 1, 1.0 - tail) / hours if count else 0.0
         return low, poisson_upper(count, tail) / hours
     rates = []
+    shaping = None if shape_from is None else np.concatenate(list(shape_from))
     for _ in range(resamples):
         if len(drives) >= 2:
-            chosen = [drives[i] for i in rng.integers(0, len(drives), len(drives))]
-            sample = np.concatenate([p for p, _ in chosen])
-            span = sum(h for _, h in chosen)
+            picked = rng.integers(0, len(drives), len(drives))
+            sample = np.concatenate([drives[i][0] for i in picked])
+            span = sum(drives[i][1] for i in picked)
+            if shape_from is not None:
+                shaping = np.concatenate([shape_from[i] for i in picked])
         else:
             sample = rng.choice(peaks, int(rng.poisson(peaks.size)), replace=True)
             span = hours
-        rates.append(fit_tail(sample, span).rate(level) if sample.size and span > 0 else 0.0)
+            if shape_from is not None:
+                whole = np.concatenate(list(shape_from))
+                shaping = rng.choice(whole, int(rng.poisson(whole.size)), replace=True)
+        if not (sample.size and span > 0):
+            rates.append(0.0)
+            continue
+        fit = fit_tail(sample, span)
+        if shaping is not None:
+            shaper = fit_tail(shaping, span)
+            if shaper.fitted:
+                fit = fit.with_shape(shaper.shape)
+        rates.append(fit.rate(level))
     low, high = np.quantile(np.asarray(rates), [tail, 1.0 - tail])
     return float(low), float(high)
