@@ -407,7 +407,7 @@ def folds(
     parts = found[0]
     size = max(1, round(fold_minutes / 2))  # 120 s drives
     drives = min(len(p["calibration"]) for p in parts.values())
-    totals: dict[str, list[float]] = {}  # channel -> [predicted, alarms, hours] summed
+    totals: dict[str, list[float]] = {}  # channel -> [predicted, alarms, hours, beyond] summed
     for fold in range(drives // size):
         inside = range(fold * size, (fold + 1) * size)
         calibrating = {

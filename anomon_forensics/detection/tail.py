@@ -236,7 +236,8 @@ def rate_interval(
         low = poisson_upper(count - 1, 1.0 - tail) / hours if count else 0.0
         return low, poisson_upper(count, tail) / hours
     rates = []
-    shaping = None if shape_from is None else np.concatenate(list(shape_from))
+    pooled_shaping = None if shape_from is None else np.concatenate(list(shape_from))
+    shaping = pooled_shaping
     for _ in range(resamples):
         if len(drives) >= 2:
             picked = rng.integers(0, len(drives), len(drives))
@@ -247,9 +248,10 @@ def rate_interval(
         else:
             sample = rng.choice(peaks, int(rng.poisson(peaks.size)), replace=True)
             span = hours
-            if shape_from is not None:
-                whole = np.concatenate(list(shape_from))
-                shaping = rng.choice(whole, int(rng.poisson(whole.size)), replace=True)
+            if pooled_shaping is not None:
+                shaping = rng.choice(
+                    pooled_shaping, int(rng.poisson(pooled_shaping.size)), replace=True
+                )
         if not (sample.size and span > 0):
             rates.append(0.0)
             continue
