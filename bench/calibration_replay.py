@@ -3,6 +3,8 @@
     python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
                                        [--nominal-minutes 16] [--candidates]
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
+                                       [--variant shared own-shape shape-cap-0.5
+                                                  sensor-high-references sensor-choice-within]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
@@ -23,6 +25,15 @@ sensitivity); ``--exponential-tail`` calibrates with every tail fitted as expone
 ``--calibration-minutes`` calibrates a variant on that much of its nominal driving (its
 first 8 minutes are those ``bench/generalisation.py`` calibrated on; more are simulated from
 the next seeds), each figure in turn, to see how much driving a target needs.
+
+``--variant`` calibrates as ``calibrate`` does (``shared``, the default) or as one of the
+alternatives weighed against it, to see what each changes on every vehicle: ``own-shape``
+(each CUSUM candidate its own tail shape, the calibration before they shared one),
+``shape-cap-0.5`` (no tail shape over 0.5), ``sensor-high-references`` (the sensor channel's
+CUSUM references only at the 95th-99.5th percentiles: sensor faults are large at once) and
+``sensor-choice-within`` (the sensor channel's rule chosen among those a persistent score of
+``calibrate.SENSOR_FAULT_SCORE`` sets off within a second, as a deviation channel's is among
+those its reach allows). Each given variant runs in turn.
 
 ``--folds`` measures calibration on far more nominal driving than a variant's unseen drives
 hold, without reading them: the ``--calibration-minutes`` of calibration driving are cut
@@ -51,6 +62,7 @@ setting on the unseen drives: they are only counted.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
@@ -559,6 +571,47 @@ def print_candidates(
             )
 
 
+VARIANTS = (
+    "shared",
+    "own-shape",
+    "shape-cap-0.5",
+    "sensor-high-references",
+    "sensor-choice-within",
+)
+
+
+def use_variant(variant: str) -> None:
+    """Calibrate as ``variant`` (:data:`VARIANTS`; the module docstring) from now on."""
+    from anomon_forensics.detection import alarm_rate, calibrate, tail
+
+    importlib.reload(tail)
+    importlib.reload(alarm_rate)
+    importlib.reload(calibrate)
+    global calibrate_monitor
+    calibrate_monitor = calibrate.calibrate_monitor
+    if variant == "own-shape":
+        alarm_rate._shape_source = lambda candidates: None  # type: ignore[assignment]
+        alarm_rate._shared_shape = lambda candidates, per_hour: candidates  # type: ignore[assignment]
+    elif variant == "shape-cap-0.5":
+        tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 0.5)
+    elif variant.startswith("sensor-"):
+        channel = alarm_rate.calibrate_channel
+
+        def sensor_variant(*args: Any, **kwargs: Any) -> Any:
+            if kwargs.get("fault_score") is None:  # a deviation channel: as calibrate does
+                return channel(*args, **kwargs)
+            if variant == "sensor-choice-within":
+                return channel(*args, **{**kwargs, "reach": kwargs["fault_score"]})
+            kept = alarm_rate.CUSUM_QUANTILES
+            alarm_rate.CUSUM_QUANTILES = tuple(q for q in kept if q >= 0.95)
+            try:
+                return channel(*args, **kwargs)
+            finally:
+                alarm_rate.CUSUM_QUANTILES = kept
+
+        calibrate.calibrate_channel = sensor_variant  # type: ignore[assignment]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -583,6 +636,7 @@ def main() -> None:
     parser.add_argument("--monitors", nargs="+", choices=("cfam", "sfam"), default=["cfam", "sfam"])
     parser.add_argument("--candidates", action="store_true")
     parser.add_argument("--exponential-tail", action="store_true")
+    parser.add_argument("--variant", nargs="+", choices=VARIANTS, default=["shared"])
     parser.add_argument(
         "--latency-cost",
         action="store_true",
@@ -598,17 +652,24 @@ def main() -> None:
     parser.add_argument("--fold-minutes", type=float, default=CALIBRATION_MINUTES)
     args = parser.parse_args()
     monitors = tuple(args.monitors)
-    if args.exponential_tail:
-        from anomon_forensics.detection import tail
-
-        tail.fit_gpd = lambda excess: (0.0, float(np.mean(excess)))  # type: ignore[assignment]
     settings = [
-        (v, s, c)
+        (w, v, s, c)
+        for w in args.variant
         for v in args.vehicles
         for s in args.sfam_pooling_s
         for c in args.calibration_minutes
     ]
-    for vehicle, seconds, calibrating in settings:
+    in_use = None
+    for variant, vehicle, seconds, calibrating in settings:
+        if variant != in_use:
+            use_variant(variant)
+            in_use = variant
+            if len(args.variant) > 1 or variant != "shared":
+                print(f"# calibrated as {variant}", flush=True)
+            if args.exponential_tail:
+                from anomon_forensics.detection import tail
+
+                tail.fit_gpd = lambda excess: (0.0, float(np.mean(excess)))  # type: ignore[assignment]
         per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
         if args.folds:
             folds(vehicle, per_hour, minutes, monitors, calibrating, args.fold_minutes)

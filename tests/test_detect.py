@@ -460,3 +460,39 @@ def test_a_channel_that_cannot_reach_its_level_says_so() -> None:
     assert result.sensitivity > 0.01
     assert not result.estimate.supported
     assert "can be set off by a fault" in result.estimate.note
+
+
+def test_a_rule_that_needs_more_than_its_faults_give_is_kept_but_noted() -> None:
+    rng = np.random.default_rng(13)
+    drives = [_heavy_tailed(rng, 2400) for _ in range(4)]
+    plain = calibrate_channel(drives, INTERVAL_NS, 0.25)
+    beyond = calibrate_channel(drives, INTERVAL_NS, 0.25, fault_score=plain.sensitivity / 2)
+    # the same rule and estimate: the note only tells what it can miss
+    assert beyond.rule == plain.rule
+    assert beyond.estimate.per_hour == plain.estimate.per_hour
+    assert not beyond.estimate.supported
+    assert f"persistent score of {plain.sensitivity:.3g}" in beyond.estimate.note
+    assert "can be missed" in beyond.estimate.note
+    within = calibrate_channel(drives, INTERVAL_NS, 0.25, fault_score=plain.sensitivity * 2)
+    assert within.estimate.note == plain.estimate.note
+    assert within.estimate.supported == plain.estimate.supported
+
+
+def test_the_sensor_channel_is_checked_against_what_camera_faults_give(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from anomon_forensics.detection import calibrate as calibration
+
+    rng = np.random.default_rng(8)
+    deviations = [nominal(rng, 3000) for _ in range(3)]
+    grid = np.linspace(-1, 1, 15)
+    curves = [(grid[None, :] - rng.normal(0, 0.3, (3000, 1))) ** 2 for _ in range(3)]
+
+    def sensor_notes(fault_score: float) -> list[str]:
+        monkeypatch.setattr(calibration, "SENSOR_FAULT_SCORE", fault_score)
+        section = calibrate_monitor(deviations, curves, INTERVAL_NS, 1.0, floor=0.01)
+        return [section["sensor"][r]["false_alarms"]["note"] for r in ("cusum", "k-of-n")]
+
+    # Camera faults giving less than any rule needs: both rules say they can miss them.
+    assert all("can be missed" in note for note in sensor_notes(1e-3))
+    assert not any("can be missed" in note for note in sensor_notes(1e9))

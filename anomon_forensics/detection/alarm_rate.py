@@ -273,10 +273,14 @@ def calibrate_channel(
     floor: float = 0.0,
     window: int = 10,
     reach: float | None = None,
+    fault_score: float | None = None,
 ) -> ChannelCalibration:
     """Calibrate ``rule`` on the nominal ``scores`` (one ``(F,)`` array per drive, NaN where
     unscored) for ``per_hour`` false alarms per hour; no reference or threshold under
-    ``floor``; ``reach``: the largest score a fault can give the channel (None: unbounded)."""
+    ``floor``; ``reach``: the largest score a fault can give the channel (None: unbounded);
+    ``fault_score``: the persistent score the faults the channel is for reliably give (None:
+    not known). A rule needing more to alarm within :data:`HORIZON_S` is kept, but noted as
+    one that can miss them."""
     drives = [np.asarray(s, dtype=np.float64) for s in scores if np.isfinite(s).any()]
     if not drives:
         raise ValueError("no scored nominal frame to calibrate on")
@@ -332,6 +336,13 @@ def calibrate_channel(
             f"{sensitivity:.3g}, more than the {reach:.3g} this channel can reach; calibrate on "
             "more nominal driving or allow more false alarms"
         )
+    elif fault_score is not None and sensitivity > fault_score:
+        missed = (
+            f"alarming within {HORIZON_S:g} s needs a persistent score of {sensitivity:.3g}, "
+            f"more than the {fault_score:g} the faults this channel is for reliably give: "
+            "they can be missed; calibrate on more nominal driving"
+        )
+        note = f"{note}; {missed}" if note else missed
     estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})
     return ChannelCalibration(best.rule, estimate, sensitivity)
 

@@ -27,6 +27,11 @@ MONITOR_SHARE = 0.5
 #: Share of a monitor's budget given to its deviation channel when it has a sensor channel
 #: too; the sensor channel gets the rest.
 DEVIATION_SHARE = 0.5
+#: The persistent sensor score (robust standard deviations of a feature from nominal
+#: driving) that a frozen, black or noisy camera reliably gives: 6-15 on every simulated
+#: vehicle (``bench/results.md``, "A sensor part that cannot see a camera fault"). A sensor
+#: rule that needs more to alarm within a second is noted as one that can miss them.
+SENSOR_FAULT_SCORE = 10.0
 
 
 def resolution_floor(record: Mapping[str, Any]) -> float:
@@ -86,7 +91,12 @@ def calibrate_monitor(
             "norm": norm.as_dict(),
             **{
                 rule: calibrate_channel(
-                    scores, interval_ns, per_hour * (1 - share), rule=rule, window=window
+                    scores,
+                    interval_ns,
+                    per_hour * (1 - share),
+                    rule=rule,
+                    window=window,
+                    fault_score=SENSOR_FAULT_SCORE,
                 ).as_dict()
                 for rule in RULES
             },
