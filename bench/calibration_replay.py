@@ -4,7 +4,9 @@
                                        [--nominal-minutes 16] [--candidates]
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
                                        [--variant shared own-shape shape-cap-0.5
-                                                  sensor-high-references sensor-choice-within]
+                                                  sensor-high-references sensor-choice-within
+                                                  sensor-detail-both-sides]
+                                       [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
@@ -33,7 +35,13 @@ alternatives weighed against it, to see what each changes on every vehicle: ``ow
 CUSUM references only at the 95th-99.5th percentiles: sensor faults are large at once) and
 ``sensor-choice-within`` (the sensor channel's rule chosen among those a persistent score of
 ``calibrate.SENSOR_FAULT_SCORE`` sets off within a second, as a deviation channel's is among
-those its reach allows). Each given variant runs in turn.
+those its reach allows) and ``sensor-detail-both-sides`` (less image detail than nominal
+counts as a sensor fault too, so that CFAM's part sees a black frame). Each given variant
+runs in turn.
+
+``--fault-scores`` prints, per sensor part, the nominal calibration drives' 99th percentile
+and highest sensor score and the median score inside each unseen sensor fault: how far a
+failing camera moves the part that sees it.
 
 ``--folds`` measures calibration on far more nominal driving than a variant's unseen drives
 hold, without reading them: the ``--calibration-minutes`` of calibration driving are cut
@@ -537,6 +545,38 @@ def latency_cost(
             )
 
 
+def fault_scores(vehicle: str, nominal_minutes: float, calibration_minutes: float) -> None:
+    """Per sensor part: the nominal calibration drives' 99th percentile and highest sensor score,
+    and the median score inside each unseen sensor fault's window, under the norm fitted on the
+    calibration drives: how far a failing camera moves the part that sees it."""
+    from anomon_forensics.detection.sensor import fit_norm
+
+    found = scored(vehicle, nominal_minutes, ("cfam", "sfam"), calibration_minutes)
+    if found is None:
+        return
+    parts, unseen = found
+    for name, part in parts.items():
+        drives = part["calibration"]
+        norm = fit_norm([d.curves for d in drives], [d.detail for d in drives])
+        nominal = np.concatenate([norm.score(d.curves, d.lag, d.detail) for d in drives])
+        q99, top = np.nanquantile(nominal, [0.99, 1.0])
+        medians: dict[str, list[float]] = {}
+        for drive in unseen[name]:
+            for fault in drive.faults:
+                if fault.get("fault_class") != "sensor":
+                    continue
+                inside = (drive.stamp_ns >= int(fault["start_ns"])) & (
+                    drive.stamp_ns <= int(fault["end_ns"])
+                )
+                score = norm.score(drive.curves, drive.lag, drive.detail)[inside]
+                medians.setdefault(str(fault["kind"]), []).append(float(np.nanmedian(score)))
+        print(
+            f"{vehicle:8} {name}-sensor nominal 99th percentile {q99:.2f}, highest {top:.2f}; "
+            + ", ".join(f"{k} {' '.join(f'{m:.1f}' for m in v)}" for k, v in medians.items()),
+            flush=True,
+        )
+
+
 def print_candidates(
     vehicle: str, nominal_minutes: float, monitors: tuple[str, ...], calibration_minutes: float
 ) -> None:
@@ -577,13 +617,15 @@ VARIANTS = (
     "shape-cap-0.5",
     "sensor-high-references",
     "sensor-choice-within",
+    "sensor-detail-both-sides",
 )
 
 
 def use_variant(variant: str) -> None:
     """Calibrate as ``variant`` (:data:`VARIANTS`; the module docstring) from now on."""
-    from anomon_forensics.detection import alarm_rate, calibrate, tail
+    from anomon_forensics.detection import alarm_rate, calibrate, sensor, tail
 
+    importlib.reload(sensor)
     importlib.reload(tail)
     importlib.reload(alarm_rate)
     importlib.reload(calibrate)
@@ -592,6 +634,8 @@ def use_variant(variant: str) -> None:
     if variant == "own-shape":
         alarm_rate._shape_source = lambda candidates: None  # type: ignore[assignment]
         alarm_rate._shared_shape = lambda candidates, per_hour: candidates  # type: ignore[assignment]
+    elif variant == "sensor-detail-both-sides":  # less image detail than nominal counts too
+        sensor.SIDES = np.where(np.array(sensor.FEATURES) == "detail", 0.0, sensor.SIDES)
     elif variant == "shape-cap-0.5":
         tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 0.5)
     elif variant.startswith("sensor-"):
@@ -638,6 +682,11 @@ def main() -> None:
     parser.add_argument("--exponential-tail", action="store_true")
     parser.add_argument("--variant", nargs="+", choices=VARIANTS, default=["shared"])
     parser.add_argument(
+        "--fault-scores",
+        action="store_true",
+        help="each sensor part's nominal scores and its median score in each sensor fault",
+    )
+    parser.add_argument(
         "--latency-cost",
         action="store_true",
         help="what catching every fault of a deviation channel's class within its target "
@@ -676,6 +725,9 @@ def main() -> None:
             continue
         if args.latency_cost:
             latency_cost(vehicle, minutes, monitors, calibrating)
+            continue
+        if args.fault_scores:
+            fault_scores(vehicle, minutes, calibrating)
             continue
         rows = replay(vehicle, per_hour, minutes, seconds, monitors, calibrating)
         if len(args.sfam_pooling_s) > 1 or seconds > 0:

@@ -278,7 +278,7 @@ def calibrate_channel(
     """Calibrate ``rule`` on the nominal ``scores`` (one ``(F,)`` array per drive, NaN where
     unscored) for ``per_hour`` false alarms per hour; no reference or threshold under
     ``floor``; ``reach``: the largest score a fault can give the channel (None: unbounded);
-    ``fault_score``: the persistent score the faults the channel is for reliably give (None:
+    ``fault_score``: the persistent score that the weaker faults the channel is for give (None:
     not known). A rule needing more to alarm within :data:`HORIZON_S` is kept, but noted as
     one that can miss them."""
     drives = [np.asarray(s, dtype=np.float64) for s in scores if np.isfinite(s).any()]
@@ -339,8 +339,8 @@ def calibrate_channel(
     elif fault_score is not None and sensitivity > fault_score:
         missed = (
             f"alarming within {HORIZON_S:g} s needs a persistent score of {sensitivity:.3g}, "
-            f"more than the {fault_score:g} the faults this channel is for reliably give: "
-            "they can be missed; calibrate on more nominal driving"
+            f"more than the {fault_score:g} that some of the faults this channel is for give: "
+            "those can be missed; calibrate on more nominal driving"
         )
         note = f"{note}; {missed}" if note else missed
     estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})

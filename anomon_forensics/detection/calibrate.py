@@ -27,10 +27,11 @@ MONITOR_SHARE = 0.5
 #: Share of a monitor's budget given to its deviation channel when it has a sensor channel
 #: too; the sensor channel gets the rest.
 DEVIATION_SHARE = 0.5
-#: The persistent sensor score (robust standard deviations of a feature from nominal
-#: driving) that a frozen, black or noisy camera reliably gives: 6-15 on every simulated
-#: vehicle (``bench/results.md``, "A sensor part that cannot see a camera fault"). A sensor
-#: rule that needs more to alarm within a second is noted as one that can miss them.
+#: A sensor rule needing a persistent score over this many robust standard deviations to
+#: alarm within a second can miss camera faults: on the simulated vehicles the part that sees
+#: a fault best gives it a median of 6.5-37 (heavy noise on two of them 6.5-6.9, a blackout,
+#: seen by SFAM's part only, 10.4-22.7), nominal driving at most 3.5-4.7 (``python
+#: bench/calibration_replay.py --fault-scores``). Such a rule is kept, and noted.
 SENSOR_FAULT_SCORE = 10.0
 
 
