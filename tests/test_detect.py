@@ -496,3 +496,14 @@ def test_the_sensor_channel_is_checked_against_what_camera_faults_give(
     # Camera faults giving less than any rule needs: both rules say they can miss them.
     assert all("can be missed" in note for note in sensor_notes(1e-3))
     assert not any("can be missed" in note for note in sensor_notes(1e9))
+
+
+def test_a_rule_no_persistent_score_sets_off_in_time_is_noted_in_words(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(15)
+    drives = [_heavy_tailed(rng, 2400) for _ in range(4)]
+    monkeypatch.setattr(alarm_rate, "_sensitivity", lambda rule, frames: np.inf)
+    result = calibrate_channel(drives, INTERVAL_NS, 0.25, fault_score=10.0)
+    assert "needs more than any persistent score, such as the 10 " in result.estimate.note
+    assert "inf" not in result.estimate.note

@@ -337,10 +337,14 @@ def calibrate_channel(
             "more nominal driving or allow more false alarms"
         )
     elif fault_score is not None and sensitivity > fault_score:
+        needs = (
+            f"needs a persistent score of {sensitivity:.3g}, more than the {fault_score:g}"
+            if math.isfinite(sensitivity)
+            else f"needs more than any persistent score, such as the {fault_score:g}"
+        )
         missed = (
-            f"alarming within {HORIZON_S:g} s needs a persistent score of {sensitivity:.3g}, "
-            f"more than the {fault_score:g} that some of the faults this channel is for give: "
-            "those can be missed; calibrate on more nominal driving"
+            f"alarming within {HORIZON_S:g} s {needs} that some of the faults this channel is "
+            "for give: those can be missed; calibrate on more nominal driving"
         )
         note = f"{note}; {missed}" if note else missed
     estimate = FalseAlarmEstimate(**{**asdict(estimate), "supported": not note, "note": note})
