@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from anomon_forensics.detection import alarm_rate
+from anomon_forensics.detection import calibrate as calibration
 from anomon_forensics.detection.alarm_rate import calibrate_channel, contradicts, episode_peaks
 from anomon_forensics.detection.calibrate import calibrate_monitor, legacy_fields, stored_rule
 from anomon_forensics.detection.channels import sensor_detail
@@ -481,8 +482,6 @@ def test_a_rule_that_needs_more_than_its_faults_give_is_kept_but_noted() -> None
 def test_the_sensor_channel_is_checked_against_what_camera_faults_give(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from anomon_forensics.detection import calibrate as calibration
-
     rng = np.random.default_rng(8)
     deviations = [nominal(rng, 3000) for _ in range(3)]
     grid = np.linspace(-1, 1, 15)
