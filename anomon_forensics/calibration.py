@@ -10,6 +10,7 @@ recorded with the frame interval it was calibrated at.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from .detection.calibrate import (
     resolution_floor,
     stored_estimate,
 )
+from .detection.command_scale import SCALED_MONITORS
 from .detection.coverage import beyond_range
 from .drive import DriveOptions
 from .errors import UsageError
@@ -36,16 +38,23 @@ from .pipeline import analyze_drive
 _HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = tuple(REGISTRY)
-#: A drive's deviations ``(F,)``, curves ``(F, N)`` and image detail at the camera's size
-#: ``(F,)`` (None for the baselines), their frame interval, and the seconds it steers beyond
-#: the monitor's training range (``detection.coverage``; None for the baselines).
-Scored = tuple[
-    npt.NDArray[np.float64],
-    npt.NDArray[np.float32] | None,
-    npt.NDArray[np.float64] | None,
-    int,
-    float | None,
-]
+
+
+@dataclass
+class Scored:
+    """One nominal drive as a monitor or baseline scores it: ``deviation (F,)``, the monitor's
+    ``curves (F, N)``, image ``detail (F,)`` at the camera's size, recorded commands and
+    curve minima ``(F,)`` each (all four None for the baselines), the frame interval and
+    the seconds it steers beyond the monitor's training range (``detection.coverage``; None
+    for the baselines)."""
+
+    deviation: npt.NDArray[np.float64]
+    curves: npt.NDArray[np.float32] | None
+    detail: npt.NDArray[np.float64] | None
+    interval_ns: int
+    beyond_s: float | None = None
+    recorded: npt.NDArray[np.float64] | None = None
+    best: npt.NDArray[np.float64] | None = None
 
 
 def _check_nominal(log: Path) -> None:
@@ -69,14 +78,23 @@ def scorer(
             analysis = analyze_drive(log, cfam, sfam, options)
             result = analysis.monitors[kind]
             interval = analysis.frame_interval_ns
-            beyond = int(beyond_range(analysis.plan.steering, record).sum()) * interval / 1e9
-            return result.deviation, result.curves, result.camera_detail, interval, beyond
+            steering = analysis.plan.steering
+            beyond = int(beyond_range(steering, record).sum()) * interval / 1e9
+            return Scored(
+                result.deviation,
+                result.curves,
+                result.camera_detail,
+                interval,
+                beyond,
+                steering,
+                result.best,
+            )
 
         return monitor
     baseline = from_record(record, path=path)
 
     def rival(log: Path) -> Scored:
-        return baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns, None
+        return Scored(baseline.score_drive(log, drive)[1], None, None, baseline.frame_interval_ns)
 
     return rival
 
@@ -112,10 +130,10 @@ def recalibrate(
     frames = 0  # scored over every drive
     for number, log in enumerate(logs, start=1):
         drives.append(score(log))
-        scored = int(np.isfinite(drives[-1][0]).sum())
+        scored = int(np.isfinite(drives[-1].deviation).sum())
         frames += scored
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
-        beyond = drives[-1][4]
+        beyond = drives[-1].beyond_s
         # Beyond the training range a monitor's curves extrapolate; its level is set there too.
         note = f"; {beyond:.1f} s steer beyond the range it was trained on" if beyond else ""
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored{note}")
@@ -128,7 +146,7 @@ def recalibrate(
     new["detection"] = detection
     new["calibration"] = {
         "logs": used,
-        "minutes": frames * int(np.median([d[3] for d in drives])) / 6e10,
+        "minutes": frames * int(np.median([d.interval_ns for d in drives])) / 6e10,
         "previous": previous,  # the one before (not its own history)
     }
     save_model(out, kind, new)
@@ -139,22 +157,27 @@ def detection_for(
     record: dict[str, Any], drives: list[Scored], false_alarms_per_hour: float, window: int
 ) -> dict[str, Any]:
     """The ``detection`` section of a model file of ``record``'s kind, from its nominal
-    ``drives`` as :func:`recalibrate` scores them."""
-    deviations = [d[0] for d in drives]
-    curves = [d[1] for d in drives]
-    details = [d[2] for d in drives]
-    monitor = str(record["kind"]) in ("cfam", "sfam")
-    kept = [c for c in curves if c is not None]
-    kept_details = [d for d in details if d is not None]
+    ``drives`` as :func:`recalibrate` scores them. CFAM's deviation is calibrated on the
+    scale of the drives' commands (``detection.command_scale``)."""
+    kind = str(record["kind"])
+    monitor = kind in ("cfam", "sfam")
+    curves = [d.curves for d in drives if d.curves is not None]
+    details = [d.detail for d in drives if d.detail is not None]
+    commands = None
+    if kind in SCALED_MONITORS:
+        commands = [
+            (d.recorded, d.best) for d in drives if d.recorded is not None and d.best is not None
+        ]
     return calibrate_monitor(
-        deviations,
-        kept if len(kept) == len(curves) else None,
-        int(np.median([d[3] for d in drives])),
+        [d.deviation for d in drives],
+        curves if len(curves) == len(drives) else None,
+        int(np.median([d.interval_ns for d in drives])),
         false_alarms_per_hour,
         floor=resolution_floor(record) if monitor else 0.0,
         window=window,
-        details=kept_details if len(kept_details) == len(details) else None,
+        details=details if len(details) == len(drives) else None,
         reach=grid_span(record) if monitor else None,
+        commands=commands,
     )
 
 

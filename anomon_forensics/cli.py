@@ -261,7 +261,7 @@ def simulate_command(
         typer.Option(
             "--vehicle",
             help="Vehicle and camera variant.",
-            **_choices("sedan", "van", "compact", "shuttle"),
+            **_choices("sedan", "van", "compact", "shuttle", "truck"),
         ),
     ] = "sedan",
     fault_seconds: Annotated[
@@ -795,7 +795,14 @@ def analyze_command(
         bool, typer.Option("--json", help="Print a list of the summaries as JSON.")
     ] = False,
     cfam_threshold: Annotated[
-        float | None, typer.Option("--cfam-threshold", help="Override the CFAM threshold.")
+        float | None,
+        typer.Option(
+            "--cfam-threshold",
+            help=(
+                "Override the CFAM threshold (for a model calibrated on a command scale, a "
+                "share of nominal commands, 0-1)."
+            ),
+        ),
     ] = None,
     sfam_threshold: Annotated[
         float | None, typer.Option("--sfam-threshold", help="Override the SFAM threshold.")

@@ -156,7 +156,8 @@ def analyze_drive(
         analysis = Analysis(path, plan, {}, [], None, warnings, resample, stride, timings)
         interval = analysis.frame_interval_ns
         analysis.monitors = {
-            name: deviation_channel(s, detection, interval) for name, s in scores.items()
+            name: deviation_channel(s, detection, interval, plan.steering)
+            for name, s in scores.items()
         }
         analysis.sensor = sensor_channel(scores, detection, interval, stride)
         analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)

@@ -78,11 +78,16 @@ def records(folder: Path) -> dict[str, dict[str, Any]]:
 
 
 def _save_scored(target: Path, scored: Scored) -> None:
-    deviation, curves, detail, interval_ns, _beyond_s = scored
-    assert curves is not None
-    assert detail is not None
+    assert scored.curves is not None
+    assert scored.detail is not None
     np.savez_compressed(
-        target, deviation=deviation, curves=curves, detail=detail, interval_ns=interval_ns
+        target,
+        deviation=scored.deviation,
+        curves=scored.curves,
+        detail=scored.detail,
+        interval_ns=scored.interval_ns,
+        recorded=scored.recorded,
+        best=scored.best,
     )
 
 
@@ -93,8 +98,10 @@ def _save_analysis(target: Path, log: Path, cfam: Any, sfam: Any) -> None:
         "interval_ns": analysis.frame_interval_ns,
         "stride": analysis.sfam_stride,
         "truth": json.dumps(json.loads(Path(f"{log}.truth.json").read_text())["fault_intervals"]),
+        "steering": analysis.plan.steering,
     }
     for name, channel in analysis.monitors.items():
+        arrays[f"{name}_best"] = channel.best
         arrays[f"{name}_deviation"] = channel.deviation
         arrays[f"{name}_curves"] = channel.curves
         arrays[f"{name}_detail"] = channel.camera_detail
@@ -133,7 +140,18 @@ def calibrated(folder: Path, per_hour: float) -> dict[str, dict[str, Any]]:
         drives: list[Scored] = []
         for path in sorted((folder / "scores").glob(f"calibrate*.{kind}.npz")):
             z = np.load(path)
-            drives.append((z["deviation"], z["curves"], z["detail"], int(z["interval_ns"]), None))
+            if "recorded" not in z:
+                raise SystemExit(f"{path}: cached before the command scale; delete it to rescore")
+            drives.append(
+                Scored(
+                    z["deviation"],
+                    z["curves"],
+                    z["detail"],
+                    int(z["interval_ns"]),
+                    recorded=z["recorded"],
+                    best=z["best"],
+                )
+            )
         out[kind] = {**record, "detection": detection_for(record, drives, per_hour, 10)}
     return out
 
@@ -142,12 +160,14 @@ def channels(found: dict[str, dict[str, Any]], z: Any) -> dict[str, Any]:
     """Every channel of one cached analysis under ``found``'s detection, as ``analyze``."""
     interval = int(z["interval_ns"])
     options = DetectionOptions()
+    if "steering" not in z:
+        raise SystemExit("an analysis cached before the command scale; delete scores/ to rescore")
     scores = {
         k: MonitorScores(
             k,
             np.zeros(1),
             z[f"{k}_curves"],
-            np.zeros(1),
+            z[f"{k}_best"],
             z[f"{k}_deviation"],
             z[f"{k}_detail"],  # the input's detail, unread: the calibration reads the camera's
             z[f"{k}_detail"],
@@ -155,7 +175,9 @@ def channels(found: dict[str, dict[str, Any]], z: Any) -> dict[str, Any]:
         )
         for k in MONITORS
     }
-    out: dict[str, Any] = {k: deviation_channel(s, options, interval) for k, s in scores.items()}
+    out: dict[str, Any] = {
+        k: deviation_channel(s, options, interval, z["steering"]) for k, s in scores.items()
+    }
     sensor = sensor_channel(scores, options, interval, int(z["stride"]))
     if sensor is not None:
         out["sensor"] = sensor

@@ -84,16 +84,18 @@ import numpy.typing as npt
 from anomon_forensics.analysis import AnalyzeOptions
 from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
 from anomon_forensics.detection.channels import SensorChannel, SensorPart
+from anomon_forensics.detection.command_scale import SCALED_MONITORS, CommandScale
 from anomon_forensics.detection.coverage import beyond_range
 from anomon_forensics.detection.tail import poisson_upper
 from anomon_forensics.detection.triggers import TriggerRule
 from anomon_forensics.evaluation.labels import read_truth
-from anomon_forensics.evaluation.metrics import event_outcome
+from anomon_forensics.evaluation.metrics import event_outcome, hit_rate, roc_auc
 from anomon_forensics.evaluation.run import ChannelScores
 from anomon_forensics.evaluation.table import GRACE_S
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.monitors import from_record
 from anomon_forensics.pipeline import analyze_drive
+from anomon_forensics.scoring.energy import curve_minimum
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
@@ -103,6 +105,8 @@ from sfam_pooling import pooled_deviation  # noqa: E402
 CACHE = ROOT / "bench" / "_data" / "replay"
 #: The fault class each channel is meant to catch.
 OWN_CLASS = {"cfam": "controller", "sfam": "system", "sensor": "sensor"}
+#: The monitors calibrated on a command scale (``--variant steering-units``: none).
+scaled_monitors: tuple[str, ...] = SCALED_MONITORS
 
 
 @dataclass
@@ -269,7 +273,27 @@ def _outcomes(
                 missed[kind] = missed.get(kind, 0) + 1
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
     alarms = sum(c.alarms for d, c in zip(drives, channels, strict=True) if not d.faults)
+    # Frame AUROC and hits at 1 % FPR per fault of the class, as ``evaluate`` measures them.
+    nominal = np.concatenate(
+        [c.deviation for d, c in zip(drives, channels, strict=True) if not d.faults]
+    )
+    nominal = nominal[np.isfinite(nominal)]
+    inside: dict[str, list[npt.NDArray[np.float64]]] = {}
+    for drive, scores in zip(drives, channels, strict=True):
+        for fault in drive.faults:
+            if fault.get("fault_class") == fault_class:
+                window = (drive.stamp_ns >= int(fault["start_ns"])) & (
+                    drive.stamp_ns < int(fault["end_ns"])
+                )
+                inside.setdefault(str(fault.get("kind", "?")), []).append(scores.deviation[window])
+    frames = {}
+    for kind, parts in inside.items():
+        positive = np.concatenate(parts)
+        positive = positive[np.isfinite(positive)]
+        if positive.size and nominal.size:
+            frames[kind] = (roc_auc(positive, nominal), hit_rate(positive, nominal, 0.01))
     return {
+        "frame_auroc": frames,
         "detected": f"{hits}/{windows}",
         "missed": missed,
         "median_latency_s": float(np.median(latencies)) if latencies else None,
@@ -309,6 +333,16 @@ def replay(
     return calibrated_rows(vehicle, monitors, unseen, per_hour)
 
 
+def scored_deviation(drive: Drive, detection: dict[str, Any]) -> npt.NDArray[np.float64]:
+    """``(F,)`` the deviation a channel of ``detection`` triggers on, as ``analyze`` has it:
+    on the command scale where the section has one."""
+    if "command_scale" not in detection:
+        return drive.deviation
+    scale = CommandScale.from_dict(detection["command_scale"])
+    value = scale.deviation(drive.recorded, curve_minimum(drive.curves, drive.grid))
+    return np.where(np.isfinite(drive.deviation), value, np.nan)
+
+
 def calibrated_rows(
     vehicle: str,
     monitors: dict[str, dict[str, Any]],
@@ -324,6 +358,7 @@ def calibrated_rows(
     sensor_predicted = 0.0
     for name, part in monitors.items():
         record, drives = part["record"], part["calibration"]
+        scaled = name in scaled_monitors
         detection = calibrate_monitor(
             [d.deviation for d in drives],
             [d.curves for d in drives],
@@ -332,6 +367,9 @@ def calibrated_rows(
             floor=resolution_floor(record),
             reach=grid_span(record),
             details=[d.detail for d in drives],
+            commands=[(d.recorded, curve_minimum(d.curves, d.grid)) for d in drives]
+            if scaled
+            else None,
         )
         rule_name = detection["rule"]
         evaluated = unseen[name]
@@ -339,7 +377,7 @@ def calibrated_rows(
             stored = detection[channel][rule_name]
             rule = TriggerRule.from_dict(stored["trigger"])
             if channel == "deviation":
-                scores = [d.deviation for d in evaluated]
+                scores = [scored_deviation(d, detection) for d in evaluated]
             else:
                 norm = SensorNorm.from_dict(detection["sensor"]["norm"])
                 scores = [norm.score(d.curves, d.lag, d.detail) for d in evaluated]
@@ -618,20 +656,35 @@ VARIANTS = (
     "sensor-high-references",
     "sensor-choice-within",
     "sensor-detail-both-sides",
+    "steering-units",
+    "scale-unblurred",
+    "scale-blur-0.5",
+    "scale-blur-2",
 )
 
 
 def use_variant(variant: str) -> None:
     """Calibrate as ``variant`` (:data:`VARIANTS`; the module docstring) from now on."""
-    from anomon_forensics.detection import alarm_rate, calibrate, sensor, tail
+    from anomon_forensics.detection import alarm_rate, calibrate, command_scale, sensor, tail
 
     importlib.reload(sensor)
     importlib.reload(tail)
     importlib.reload(alarm_rate)
+    importlib.reload(command_scale)
     importlib.reload(calibrate)
-    global calibrate_monitor
+    global calibrate_monitor, scaled_monitors
     calibrate_monitor = calibrate.calibrate_monitor
-    if variant == "own-shape":
+    scaled_monitors = () if variant == "steering-units" else SCALED_MONITORS
+    if variant.startswith("scale-"):  # the commands' distribution blurred by another width
+        factor = {"scale-unblurred": 1e-6, "scale-blur-0.5": 0.5, "scale-blur-2": 2.0}[variant]
+        fit = command_scale.fit_scale
+
+        def blurred(commands: Any, step: float) -> Any:
+            return fit(commands, step * factor)
+
+        command_scale.fit_scale = blurred  # type: ignore[assignment]
+        calibrate.fit_scale = blurred  # type: ignore[assignment]
+    elif variant == "own-shape":
         alarm_rate._shape_source = lambda candidates: None  # type: ignore[assignment]
         alarm_rate._shared_shape = lambda candidates, per_hour: candidates  # type: ignore[assignment]
     elif variant == "sensor-detail-both-sides":  # less image detail than nominal counts too
@@ -748,6 +801,14 @@ def main() -> None:
                 + "".join(f", missed {n} {kind}" for kind, n in row["missed"].items()),
                 flush=True,
             )
+            if row.get("frame_auroc"):
+                print(
+                    "         frame AUROC (hits at 1 % FPR): "
+                    + ", ".join(
+                        f"{kind} {auroc:.3f} ({hits:.2f})"
+                        for kind, (auroc, hits) in row["frame_auroc"].items()
+                    )
+                )
             if row["note"]:
                 print(f"         note: {row['note']}")
         if args.candidates:

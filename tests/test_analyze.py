@@ -91,6 +91,8 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
         "log_time_ns",
         "cfam_beyond_range",
         "sfam_beyond_range",
+        "cfam_score",
+        "sfam_score",
     ]
     # The trigger is every channel's, together.
     channels = frames[["cfam_trigger", "sfam_trigger", "sensor_trigger"]].max(axis=1)

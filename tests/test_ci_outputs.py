@@ -226,7 +226,7 @@ def test_help_lists_the_choices() -> None:
     assert "[header|log]" in analyze_help
     assert "[cusum|k-of-n]" in analyze_help
     simulate_help = runner.invoke(app, ["simulate", "--help"]).stdout
-    assert "[sedan|van|compact|shuttle]" in simulate_help
+    assert "[sedan|van|compact|shuttle|truck]" in simulate_help
     assert "[mcap|ros1|ros2]" in simulate_help
 
 

@@ -98,8 +98,11 @@ def test_analyze_reports_the_frames_beyond_a_narrowed_range(
     narrowed = tmp_path / "cfam.pt"
     record = _rescaled(tiny_monitors["cfam"], narrowed, 0.5)
     out = tmp_path / "report"
+    # A low threshold, so that some incident lies beyond the range: on its command scale CFAM
+    # counts a deviation in the sharpest commands little.
+    options = ["--cfam", str(narrowed), "--cfam-threshold", "0.02"]
     result = CliRunner().invoke(
-        app, ["analyze", str(tiny_monitors["faulty"]), "--out", str(out), "--cfam", str(narrowed)]
+        app, ["analyze", str(tiny_monitors["faulty"]), "--out", str(out), *options]
     )
     assert result.exit_code == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -112,9 +115,10 @@ def test_analyze_reports_the_frames_beyond_a_narrowed_range(
     assert any("beyond the range the CFAM model was trained on" in w for w in summary["warnings"])
     assert "beyond the range the CFAM model" in result.stderr
     for incident in summary["incidents"]:
-        rows = (frames["t_s"] >= incident["start_s"] - 1e-6) & (
-            frames["t_s"] <= incident["end_s"] + 1e-6
+        rows = (frames["stamp_ns"] >= incident["start_ns"]) & (
+            frames["stamp_ns"] <= incident["end_ns"]
         )
+        assert int(rows.sum()) == incident["frames"]
         share = float(beyond[rows.to_numpy()].mean())
         assert incident["beyond_training_range"].get("cfam", 0.0) == pytest.approx(share, abs=1e-4)
     assert any(i["beyond_training_range"] for i in summary["incidents"])

@@ -1,7 +1,8 @@
 """Scores -> calibrated triggers, as stored in a model file (DESIGN.md section 9).
 
-A monitor has two channels: its deviation ``|recorded - best candidate|`` and, where its
-curves are kept, the sensor-health score (``sensor.py``). Each is calibrated for a number of
+A monitor has two channels: its deviation ``|recorded - best candidate|`` (CFAM's in the
+nominal commands' quantiles, ``command_scale.py``) and, where its curves are kept, the
+sensor-health score (``sensor.py``). Each is calibrated for a number of
 false alarms per hour of nominal driving under both rules (``alarm_rate.py``), and the model
 file's ``detection`` section holds the triggers, their estimates and the sensor statistics.
 """
@@ -15,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .alarm_rate import FalseAlarmEstimate, calibrate_channel
+from .command_scale import CommandScale, cross_fitted_deviations, fit_scale
 from .sensor import SensorNorm, cross_fitted_scores, fit_norm
 from .triggers import RULES, TriggerRule
 
@@ -33,6 +35,11 @@ DEVIATION_SHARE = 0.5
 #: seen by SFAM's part only, 10.4-22.7), nominal driving at most 3.5-4.7 (``python
 #: bench/calibration_replay.py --fault-scores``). Such a rule is kept, and noted.
 SENSOR_FAULT_SCORE = 10.0
+#: No CUSUM reference or threshold of a deviation on a command scale is set under this share
+#: of nominal commands.
+SCALED_FLOOR = 0.005
+#: Each drive's recorded commands and its curves' minima, ``(F,)`` each.
+Commands = Sequence[tuple[FloatArray, FloatArray]]
 
 
 def resolution_floor(record: Mapping[str, Any]) -> float:
@@ -59,29 +66,41 @@ def calibrate_monitor(
     window: int = 10,
     details: Sequence[FloatArray] | None = None,
     reach: float | None = None,
+    commands: Commands | None = None,
 ) -> dict[str, Any]:
     """The ``detection`` section of a model file, from nominal drives: ``deviations`` one
     ``(F,)`` per drive, ``curves`` their ``(F, N)`` curves (None: no sensor channel) and
     ``details`` their ``(F,)`` image detail (None: the sensor channel reads the curves only).
-    ``reach``: the largest deviation a fault can show (:func:`grid_span`; None: unbounded).
+    ``floor``: one step of the candidate grid (:func:`resolution_floor`); ``reach``: the
+    largest deviation a fault can show (:func:`grid_span`; None: unbounded). ``commands``:
+    each drive's recorded commands and curve minima; where given, the deviation is measured
+    on the scale of these nominal commands (``command_scale.py``), which is stored too.
     ``per_hour``: false alarms per hour of an analysis with both monitors, all channels."""
     per_hour = per_hour * MONITOR_SHARE
     share = DEVIATION_SHARE if curves is not None else 1.0
     section: dict[str, Any] = {
         "target_false_alarms_per_hour": per_hour,
         "rule": DEFAULT_RULE,
-        "deviation": {
-            rule: calibrate_channel(
-                deviations,
-                interval_ns,
-                per_hour * share,
-                rule=rule,
-                floor=floor,
-                window=window,
-                reach=reach,
-            ).as_dict()
-            for rule in RULES
-        },
+    }
+    if commands is not None:
+        recorded, best = [c[0] for c in commands], [c[1] for c in commands]
+        section["command_scale"] = fit_scale(recorded, floor).as_dict()
+        scaled = cross_fitted_deviations(recorded, best, floor)
+        deviations = [
+            np.where(np.isfinite(d), s, np.nan) for d, s in zip(deviations, scaled, strict=True)
+        ]
+        floor, reach = SCALED_FLOOR, 1.0
+    section["deviation"] = {
+        rule: calibrate_channel(
+            deviations,
+            interval_ns,
+            per_hour * share,
+            rule=rule,
+            floor=floor,
+            window=window,
+            reach=reach,
+        ).as_dict()
+        for rule in RULES
     }
     if curves is not None:
         kept = None if details is None else list(details)
@@ -150,6 +169,12 @@ def stored_estimate(
     if part is None:
         return None
     return FalseAlarmEstimate.from_dict(part[_rule_name(record, rule)]["false_alarms"])
+
+
+def stored_command_scale(record: Mapping[str, Any]) -> CommandScale | None:
+    """The scale a model's deviation is calibrated on (None: steering units)."""
+    part = record.get("detection", {}).get("command_scale")
+    return None if part is None else CommandScale.from_dict(part)
 
 
 def stored_sensor_norm(record: Mapping[str, Any]) -> SensorNorm | None:

@@ -15,7 +15,7 @@ from anomon_forensics.errors import UsageError
 from anomon_forensics.scoring.drive_pass import MonitorScores
 
 from .alarm_rate import FalseAlarmEstimate
-from .calibrate import stored_estimate, stored_rule, stored_sensor_norm
+from .calibrate import stored_command_scale, stored_estimate, stored_rule, stored_sensor_norm
 from .triggers import RULES, TriggerRule
 
 #: The rule a channel is scored under besides its own, for comparison (the paper's).
@@ -55,9 +55,17 @@ class DetectionOptions:
 
 @dataclass
 class DeviationChannel(MonitorScores):
-    """A monitor's scores with the rule that triggers on its deviation ``(F,)``."""
+    """A monitor's scores with the rule that triggers on its deviation: in steering units,
+    or where the model is calibrated on a command scale, the ``scaled (F,)`` deviation in the
+    nominal commands' quantiles (``command_scale.py``)."""
 
     rule: TriggerRule
+    scaled: npt.NDArray[np.float64] | None = None
+
+    @property
+    def score(self) -> npt.NDArray[np.float64]:
+        """``(F,)`` what the rule triggers on."""
+        return self.deviation if self.scaled is None else self.scaled
 
     @property
     def threshold(self) -> float:
@@ -65,14 +73,14 @@ class DeviationChannel(MonitorScores):
 
     @property
     def anomalous(self) -> npt.NDArray[np.bool_]:
-        return self.rule.anomalous(self.deviation)
+        return self.rule.anomalous(self.score)
 
     @property
     def trigger(self) -> npt.NDArray[np.bool_]:
-        return self.rule.fires(self.deviation)
+        return self.rule.fires(self.score)
 
     def onset(self, alarm: int) -> int:
-        return self.rule.onset(self.deviation, alarm)
+        return self.rule.onset(self.score, alarm)
 
 
 @dataclass
@@ -99,6 +107,10 @@ class SensorChannel:
         finite = np.isfinite(ratios)
         best = np.where(finite, ratios, -np.inf).max(axis=0)
         return np.where(finite.any(axis=0), best, np.nan)
+
+    @property
+    def score(self) -> npt.NDArray[np.float64]:
+        return self.deviation
 
     @property
     def scored(self) -> npt.NDArray[np.bool_]:
@@ -130,11 +142,16 @@ def check_rule_name(rule: str | None) -> None:
 
 
 def deviation_channel(
-    scores: MonitorScores, options: DetectionOptions, interval_ns: int
+    scores: MonitorScores,
+    options: DetectionOptions,
+    interval_ns: int,
+    steering: npt.NDArray[np.float64],
 ) -> DeviationChannel:
     """The monitor's stored rule at this frame interval, with the command line's overrides:
-    ``--window`` asks for the k-of-n rule with that window, a threshold sets the reference.
-    A usage error where the model file has no such rule."""
+    ``--window`` asks for the k-of-n rule with that window, a threshold sets the reference
+    (on the model's command scale where it has one). ``steering (F,)``: the recorded command
+    of each frame, which its scores compare. A usage error where the model file has no such
+    rule."""
     rule = stored_rule(scores.model, "deviation", options.rule_name)
     if rule is None:
         raise UsageError(f"the {scores.name.upper()} model has no {options.rule_name} trigger")
@@ -145,7 +162,12 @@ def deviation_channel(
     override = options.threshold_for(scores.name)
     if override is not None:
         rule = replace(rule, reference=override)
-    return DeviationChannel(**vars(scores), rule=rule)
+    scale = stored_command_scale(scores.model)
+    scaled = None
+    if scale is not None:
+        value = scale.deviation(steering, scores.best)
+        scaled = np.where(np.isfinite(scores.deviation), value, np.nan)
+    return DeviationChannel(**vars(scores), rule=rule, scaled=scaled)
 
 
 def sensor_detail(scores: MonitorScores) -> npt.NDArray[np.float64]:

@@ -34,7 +34,8 @@ KOFN_SUFFIX = " (k-of-n)"
 
 @dataclass
 class ChannelScores:
-    """One channel on one drive under one rule: ``deviation (F,)`` (NaN: not scored), which
+    """One channel on one drive under one rule: ``deviation (F,)`` the score its rule triggers
+    on (a CFAM deviation on its command scale, a sensor score; NaN: not scored), which
     frames are over its threshold and when it is triggered, both ``(F,)``, and the alarms it
     raised as ``(first, last)`` frame indices (its incidents, ``detection.triggers.alarm_runs``).
     ``rule``: the one rule behind the trigger (None for the sensor channel, whose parts each
@@ -69,7 +70,7 @@ class ChannelScores:
         fired = channel.trigger
         runs = alarm_runs(fired, channel.onset)
         rule = channel.rule if isinstance(channel, DeviationChannel) else None
-        return cls(channel.deviation, channel.anomalous, fired, runs, rule)
+        return cls(channel.score, channel.anomalous, fired, runs, rule)
 
 
 @dataclass

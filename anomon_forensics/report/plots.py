@@ -114,12 +114,15 @@ def timeline(
     cusum: Sequence[bool] = (),
     known: Sequence[tuple[float, float, str]] = (),
     layout: str = "fixed",
+    scaled: Sequence[str] = (),
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
     threshold, trigger) per monitor; ``cusum``: per monitor, whether its line is a CUSUM's
     reference level (frames over it add evidence) rather than a k-of-n threshold; ``known``:
-    (start, end, kind) of the faults a truth or labels file records, hatched on every row."""
+    (start, end, kind) of the faults a truth or labels file records, hatched on every row;
+    ``scaled``: the monitors whose deviation is on their command scale
+    (``detection.command_scale``)."""
     rows = 1 + len(monitors)
     span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
     figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows))
@@ -171,6 +174,13 @@ def timeline(
             axis.set_title(
                 "sensor health: the curves' fit, flatness and change and the image's fine "
                 "detail, against nominal driving",
+                fontsize=9,
+                loc="left",
+            )
+        elif name in scaled:
+            axis.set_ylabel(f"{name} deviation")
+            axis.set_title(
+                f"{name}: share of nominal commands between the recorded and the best candidate",
                 fontsize=9,
                 loc="left",
             )

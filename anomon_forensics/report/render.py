@@ -252,6 +252,9 @@ def write_frames_csv(analysis: Analysis, target: Path) -> None:
         result = analysis.monitors.get(name)
         beyond = None if result is None else beyond_range(plan.steering, result.model)
         columns[f"{name}_beyond_range"] = 0 if beyond is None else beyond.astype(int)
+    for name in ("cfam", "sfam"):  # what each threshold applies to (CFAM's on its command scale)
+        found = analysis.monitors.get(name)
+        columns[f"{name}_score"] = np.nan if found is None else np.round(found.score, 6)
     pd.DataFrame(columns).to_csv(target, index=False, float_format="%.6g")
 
 
@@ -367,7 +370,7 @@ def write_report(
 def _timeline(analysis: Analysis, figures: Path) -> None:
     channels = analysis.channels()
     rows = [
-        (name.upper(), channel.deviation, channel.threshold, channel.trigger)
+        (name.upper(), channel.score, channel.threshold, channel.trigger)
         for name, channel in channels.items()
     ]
     cusum = [
@@ -382,7 +385,10 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
         ((int(f["start_ns"]) - first) / 1e9, (int(f["end_ns"]) - first) / 1e9, str(f["kind"]))
         for f in analysis.known_faults
     ]
-    figure = plots.timeline(analysis.t_s, analysis.plan.steering, rows, spans, cusum, known)
+    scaled = [name.upper() for name, c in analysis.monitors.items() if c.scaled is not None]
+    figure = plots.timeline(
+        analysis.t_s, analysis.plan.steering, rows, spans, cusum, known, scaled=scaled
+    )
     figure.savefig(figures / "timeline.png", dpi=100)
 
 

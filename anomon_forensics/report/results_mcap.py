@@ -51,6 +51,7 @@ SCORE_SCHEMA: dict[str, Any] = {
         },
         "frame": {"type": "integer"},
         "deviation": {"type": ["number", "null"]},
+        "score": {"type": ["number", "null"]},
         "threshold": {"type": "number"},
         "anomalous": {"type": "boolean"},
         "trigger": {"type": "boolean"},
@@ -93,6 +94,7 @@ def write_results_mcap(analysis: Analysis, target: Path) -> int:
         columns = {
             name: (
                 channel.deviation,
+                channel.score,
                 channel.anomalous,
                 channel.trigger,
                 float(channel.threshold),
@@ -105,11 +107,13 @@ def write_results_mcap(analysis: Analysis, target: Path) -> int:
                 when, body = events.pop(0)
                 writer.add_message(incidents_id, when, json.dumps(body).encode(), when)
                 count += 1
-            for name, (deviation, anomalous, fired, threshold, best) in columns.items():
+            for name, (deviation, score, anomalous, fired, threshold, best) in columns.items():
                 body = {
                     "timestamp": _time(stamp_ns[frame]),
                     "frame": frame,
                     "deviation": _number(deviation[frame]),
+                    # What the threshold and the trigger apply to (CFAM's on its command scale).
+                    "score": _number(score[frame]),
                     "threshold": threshold,
                     "anomalous": bool(anomalous[frame]),
                     "trigger": bool(fired[frame]),

@@ -4,6 +4,7 @@ A variant changes what a monitor has to learn anew on another vehicle: where the
 and how it looks (height, pitch, field of view), the image size and frame rate, the units and
 range of the recorded steering, the road's colours and the light, the vehicle's geometry and
 steering speed, and the controller's gains. ``sedan`` is the simulator's own default.
+``truck`` was added after every detection setting had been chosen, and is never tuned on.
 """
 
 from __future__ import annotations
@@ -130,6 +131,34 @@ VARIANTS: dict[str, Variant] = {
                 "surface": (105, 105, 112),
             },
             gain=(0.8, 1.05),
+        ),
+        Variant(
+            "truck",
+            "a heavy truck on an overcast green-verged road: 512x288 at 25 Hz, camera high "
+            "in the cab, steering as the handwheel angle in degrees",
+            width=512,
+            height=288,
+            camera_hz=25.0,
+            hfov_deg=75.0,
+            mount_height_m=2.8,
+            pitch_deg=8.0,
+            steering_scale=540.0,
+            units="handwheel angle (deg)",
+            vehicle={
+                "wheelbase_m": 4.6,
+                "max_wheel_angle_rad": 0.6,
+                "steering_rate_rad_s": 0.45,
+                "speed_m_s": 7.0,
+            },
+            lookahead_s=1.6,
+            colours={
+                "ground": (95, 130, 70),
+                "sky_top": (150, 155, 165),
+                "sky_horizon": (190, 192, 198),
+                "hills": (80, 100, 75),
+                "surface": (70, 72, 78),
+            },
+            gain=(0.75, 1.0),
         ),
     )
 }

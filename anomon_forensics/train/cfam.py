@@ -323,7 +323,8 @@ def train_cfam(
     trainer = CfamTrainer(frames, options)
     run_epochs(trainer, "cfam", options.epochs, out, frames, options, trainer.ranks)
     curves, grid_values = trainer.held_back_curves()
-    scores = score_curves(curves, grid_values, frames.steering[trainer.val_index])
+    recorded = frames.steering[trainer.val_index]
+    scores = score_curves(curves, grid_values, recorded)
     step = float(grid_values[1] - grid_values[0])  # a curve's resolution: no threshold under it
     detection = held_back_detection(
         frames.log_index[trainer.val_index],
@@ -335,6 +336,7 @@ def train_cfam(
         options.window,
         frames.camera_detail[trainer.val_index],
         reach=float(grid_values[-1] - grid_values[0]),
+        commands=(recorded, scores.best),
     )
     payload = model_payload(
         config=config.as_dict(),

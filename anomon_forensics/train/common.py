@@ -127,11 +127,13 @@ def held_back_detection(
     window: int,
     detail: npt.NDArray[np.float64],
     reach: float | None = None,
+    commands: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None = None,
 ) -> dict[str, Any]:
     """The ``detection`` section calibrated on held-back frames ``(V,)`` in time order, split
     by the log they come from (``log_index``) so that no trigger spans two drives; ``detail
     (V,)``: the image detail of the frame each score sits on; ``reach``: the candidate grid's
-    span."""
+    span; ``commands``: the recorded commands and curve minima ``(V,)`` each, for a monitor
+    calibrated on a command scale (``detection.command_scale``)."""
     logs = np.unique(log_index)
     parts = [log_index == log for log in logs]
     return calibrate_monitor(
@@ -143,4 +145,5 @@ def held_back_detection(
         window=window,
         details=[detail[p] for p in parts],
         reach=reach,
+        commands=None if commands is None else [(commands[0][p], commands[1][p]) for p in parts],
     )
