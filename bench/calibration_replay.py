@@ -5,7 +5,9 @@
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
                                        [--variant shared own-shape shape-cap-0.5
                                                   sensor-high-references sensor-choice-within
-                                                  sensor-detail-both-sides]
+                                                  sensor-detail-both-sides steering-units
+                                                  sfam-scaled scale-unblurred scale-blur-0.5
+                                                  scale-blur-2]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
@@ -36,8 +38,13 @@ CUSUM references only at the 95th-99.5th percentiles: sensor faults are large at
 ``sensor-choice-within`` (the sensor channel's rule chosen among those a persistent score of
 ``calibrate.SENSOR_FAULT_SCORE`` sets off within a second, as a deviation channel's is among
 those its reach allows) and ``sensor-detail-both-sides`` (less image detail than nominal
-counts as a sensor fault too, so that CFAM's part sees a black frame). Each given variant
-runs in turn.
+counts as a sensor fault too, so that CFAM's part sees a black frame); for CFAM's command
+scale (``detection/command_scale.py``), ``steering-units`` (no monitor on a command scale,
+the calibration before it), ``sfam-scaled`` (SFAM on one too), ``scale-unblurred``,
+``scale-blur-0.5`` and ``scale-blur-2`` (the commands spread over a tiny width, half a grid
+step or two steps either way instead of one). Each given variant runs in turn. Every
+channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of its class,
+as ``evaluate`` measures them.
 
 ``--fault-scores`` prints, per sensor part, the nominal calibration drives' 99th percentile
 and highest sensor score and the median score inside each unseen sensor fault: how far a
@@ -105,7 +112,8 @@ from sfam_pooling import pooled_deviation  # noqa: E402
 CACHE = ROOT / "bench" / "_data" / "replay"
 #: The fault class each channel is meant to catch.
 OWN_CLASS = {"cfam": "controller", "sfam": "system", "sensor": "sensor"}
-#: The monitors calibrated on a command scale (``--variant steering-units``: none).
+#: The monitors calibrated on a command scale (``--variant steering-units``: none;
+#: ``sfam-scaled``: SFAM too).
 scaled_monitors: tuple[str, ...] = SCALED_MONITORS
 
 
@@ -657,6 +665,7 @@ VARIANTS = (
     "sensor-choice-within",
     "sensor-detail-both-sides",
     "steering-units",
+    "sfam-scaled",
     "scale-unblurred",
     "scale-blur-0.5",
     "scale-blur-2",
@@ -674,7 +683,9 @@ def use_variant(variant: str) -> None:
     importlib.reload(calibrate)
     global calibrate_monitor, scaled_monitors
     calibrate_monitor = calibrate.calibrate_monitor
-    scaled_monitors = () if variant == "steering-units" else SCALED_MONITORS
+    scaled_monitors = {"steering-units": (), "sfam-scaled": ("cfam", "sfam")}.get(
+        variant, SCALED_MONITORS
+    )
     if variant.startswith("scale-"):  # the commands' distribution blurred by another width
         factor = {"scale-unblurred": 1e-6, "scale-blur-0.5": 0.5, "scale-blur-2": 2.0}[variant]
         fit = command_scale.fit_scale
