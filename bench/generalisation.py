@@ -1,6 +1,7 @@
 """Detection on vehicles the tool was not tuned on: train, calibrate and evaluate per variant.
 
-    python bench/generalisation.py [--variants compact shuttle van sedan] [--nominal-minutes 16]
+    python bench/generalisation.py [--variants compact shuttle van sedan truck]
+                                   [--nominal-minutes 16]
                                    [--calibration-minutes 8] [--collect-only]
 
 For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
@@ -262,8 +263,10 @@ def markdown(figures: list[dict[str, Any]]) -> str:
     lines = [
         "## Generalisation",
         "",
-        "Reproduce with `python bench/generalisation.py --variants VEHICLE` (the sedan with "
-        "`--nominal-minutes 32`; `--collect-only` rewrites the table from what the runs left). "
+        "Reproduce with `python bench/generalisation.py --variants VEHICLE --nominal-minutes "
+        "32` (the van and the truck with the default 16; `--collect-only` rewrites the table "
+        "from what the runs left). The truck was added after every detection setting had been "
+        "chosen and is never tuned on. "
         "Every variant trained, calibrated and evaluated with the command line at its "
         "defaults, on drives of that variant only; the unseen drives are never used for "
         "tuning. False alarms are counted as incidents; the k-of-n column counts them on the "
@@ -334,7 +337,9 @@ def write(figures: list[dict[str, Any]]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variants", nargs="+", default=["compact", "shuttle", "van", "sedan"])
+    parser.add_argument(
+        "--variants", nargs="+", default=["compact", "shuttle", "van", "sedan", "truck"]
+    )
     parser.add_argument("--nominal-minutes", type=float, default=16.0)
     parser.add_argument("--fault-seeds", type=int, default=2)
     parser.add_argument(
