@@ -182,8 +182,9 @@ def detection_for(
 
 
 def describe(record: dict[str, Any]) -> list[str]:
-    """One line per channel: its trigger and what it expects on nominal driving."""
-    from .detection.calibrate import stored_rule
+    """One line per channel: its trigger (on which scale, for a deviation on the nominal
+    commands' scale) and what it expects on nominal driving."""
+    from .detection.calibrate import stored_command_scale, stored_rule
 
     lines = []
     for channel in ("deviation", "sensor"):
@@ -191,5 +192,7 @@ def describe(record: dict[str, Any]) -> list[str]:
         estimate = stored_estimate(record, channel)
         if rule is None or estimate is None:
             continue
-        lines.append(f"{channel}: {rule.describe()}; {estimate.sentence()}")
+        scaled = channel == "deviation" and stored_command_scale(record) is not None
+        unit = " (a share of nominal commands)" if scaled else ""
+        lines.append(f"{channel}: {rule.describe()}{unit}; {estimate.sentence()}")
     return lines

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from anomon_forensics.calibration import describe
 from anomon_forensics.detection.calibrate import (
     SCALED_FLOOR,
     calibrate_monitor,
@@ -159,3 +160,12 @@ def test_the_channel_triggers_on_the_scaled_deviation_where_the_model_has_a_scal
     )
     assert unscaled.scaled is None
     np.testing.assert_array_equal(unscaled.score, unscaled.deviation)
+
+
+def test_calibrate_says_the_deviation_rule_is_on_the_command_scale() -> None:
+    recorded, best, deviations = drives(np.random.default_rng(8))
+    scaled = describe({"detection": scaled_section(recorded, best, deviations)})
+    assert scaled[0].startswith("deviation: CUSUM")
+    assert "(a share of nominal commands)" in scaled[0]
+    plain = calibrate_monitor(deviations, None, INTERVAL_NS, 1.0, floor=0.3)
+    assert "share of nominal commands" not in describe({"detection": plain})[0]
