@@ -177,16 +177,14 @@ def timeline(
                 fontsize=9,
                 loc="left",
             )
-        elif name in scaled:
-            axis.set_ylabel(f"{name} deviation")
-            axis.set_title(
-                f"{name}: share of nominal commands between the recorded and the best candidate",
-                fontsize=9,
-                loc="left",
-            )
         else:
+            measure = (
+                "share of nominal commands between the recorded and the best candidate"
+                if name in scaled
+                else "|recorded - best candidate|"
+            )
             axis.set_ylabel(f"{name} deviation")
-            axis.set_title(f"{name}: |recorded - best candidate|", fontsize=9, loc="left")
+            axis.set_title(f"{name}: {measure}", fontsize=9, loc="left")
         axis.legend(fontsize=7, loc="upper right", ncols=4)
     axes[-1].set_xlabel("time from first frame (s)")
     for axis in axes:
