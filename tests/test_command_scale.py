@@ -154,11 +154,13 @@ def test_the_channel_triggers_on_the_scaled_deviation_where_the_model_has_a_scal
     np.testing.assert_array_equal(scaled.deviation, in_units)  # frames.csv keeps the units
     assert (scaled.anomalous == (np.nan_to_num(scaled.score) > scaled.threshold)).all()
     assert scaled.threshold < 1.0  # a share of nominal commands
+    assert scaled.score_unit == "share-of-nominal-commands"  # as summary.json names it
     plain = {"detection": calibrate_monitor(deviations, None, INTERVAL_NS, 1.0, floor=0.3)}
     unscaled = deviation_channel(
         scores(plain, steering, guess), DetectionOptions(), INTERVAL_NS, steering
     )
     assert unscaled.scaled is None
+    assert unscaled.score_unit == "steering"
     np.testing.assert_array_equal(unscaled.score, unscaled.deviation)
 
 

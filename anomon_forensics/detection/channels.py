@@ -68,6 +68,11 @@ class DeviationChannel(MonitorScores):
         return self.deviation if self.scaled is None else self.scaled
 
     @property
+    def score_unit(self) -> str:
+        """What ``score`` and the threshold are measured in (``summary.json``)."""
+        return "steering" if self.scaled is None else "share-of-nominal-commands"
+
+    @property
     def threshold(self) -> float:
         return self.rule.reference
 
@@ -111,6 +116,9 @@ class SensorChannel:
     @property
     def score(self) -> npt.NDArray[np.float64]:
         return self.deviation
+
+    #: The score is the largest part's over its reference: 1.0 is the threshold.
+    score_unit = "ratio-to-reference"
 
     @property
     def scored(self) -> npt.NDArray[np.bool_]:

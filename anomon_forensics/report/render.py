@@ -99,6 +99,7 @@ def build_summary(
             "triggered_frames": int(fired.sum()),
             "alarms": len(alarm_runs(fired, channel.onset)),  # as the incidents count them
             "threshold": float(channel.threshold),
+            "score_unit": channel.score_unit,
             "trigger": [r.as_dict() for r in rules],
             "trigger_text": "; ".join(r.describe() for r in rules),
         }
