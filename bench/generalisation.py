@@ -3,6 +3,7 @@
     python bench/generalisation.py [--variants compact shuttle van sedan truck]
                                    [--nominal-minutes 16]
                                    [--calibration-minutes 8] [--collect-only]
+                                   [--train-only] [--table-only]
 
 For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 ``bench/_data/generalisation/<variant>/``, with the command line at its defaults throughout:
@@ -27,7 +28,11 @@ For each vehicle variant (``anomon_forensics/simulate/variants.py``), into
 Writes the table to ``bench/results.md`` (its "Generalisation" section) and every figure to
 ``bench/results/generalisation.json``, after each variant so a partial run keeps its results.
 ``--collect-only`` trains and evaluates nothing: it reads the figures again from the models
-and evaluation folders the last runs left (after a change to what the table shows).
+and evaluation folders the last runs left (after a change to what the table shows);
+``--train-only`` simulates and trains the two monitors only, printing their training times
+(a later full run reuses them); ``--table-only`` rewrites the tables from the stored figures
+alone, printing all variants' false alarms together against what their calibrations
+predicted.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from typing import Any
 import torch
 
 from anomon_forensics.detection.coverage import beyond_range
+from anomon_forensics.detection.tail import poisson_at_most, poisson_rate_interval
 from anomon_forensics.drive import open_drive
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.simulate.scenarios import SCENARIOS
@@ -137,11 +143,15 @@ def variant_figures(vehicle: str, args: argparse.Namespace) -> dict[str, Any]:
         ("regressor", sets["cfam"]),
         ("motion", sets["sfam"]),
     ):
+        if args.train_only and kind not in ("cfam", "sfam"):
+            continue
         if kind not in seconds or not (models / f"{kind}.pt").is_file():
             started = time.perf_counter()
             run("train", kind, *map(str, logs), "--out", str(models / f"{kind}.pt"))
             seconds[kind] = time.perf_counter() - started
             timing.write_text(json.dumps(seconds))
+    if args.train_only:
+        return {"vehicle": vehicle, "commit": measured_at, "train_seconds": seconds}
     calibration = list(map(str, sets["calibration"]))
     for kind in ("cfam", "sfam", "regressor", "motion"):
         model = str(models / f"{kind}.pt")
@@ -259,6 +269,27 @@ def _count(value: int | None) -> str:
     return "-" if value is None else str(value)
 
 
+def pooled_false_alarms(figures: list[dict[str, Any]]) -> str:
+    """All variants' unseen nominal driving together: the false alarms raised, against what
+    each variant's ``calibrate`` predicted for its own hours. One variant's half hour holds
+    zero to two alarms, too few to test a prediction; together they can."""
+    hours = sum(f["unseen_nominal_hours"] for f in figures)
+    raised = sum(int(f["false_alarms"]) for f in figures)
+    expected = sum(f["predicted_per_hour"] * f["unseen_nominal_hours"] for f in figures)
+    low, high = poisson_rate_interval(raised, hours)
+    at_most = poisson_at_most(raised, expected)
+    at_least = 1.0 - poisson_at_most(raised - 1, expected)
+    return (
+        f"All {len(figures)} variants together: {raised} false alarms in {hours:.2f} h of "
+        f"unseen nominal driving ({raised / hours:.1f} per hour, 90 % interval "
+        f"{low:.2g}-{high:.2g}); the variants' `calibrate` predictions expect "
+        f"{expected:.1f} in those hours ({expected / hours:.1f} per hour, "
+        f"{expected / max(raised, 1):.1f} times as many). If the predictions held, as few "
+        f"would be raised with probability {at_most:.2g}, and as many with probability "
+        f"{at_least:.2g}."
+    )
+
+
 def markdown(figures: list[dict[str, Any]]) -> str:
     lines = [
         "## Generalisation",
@@ -299,6 +330,7 @@ def markdown(figures: list[dict[str, Any]]) -> str:
             f"| {_n(f['predicted_per_hour'], 1)} | {kofn_text} "
             f"| {_count(f.get('false_alarms_beyond_range'))} |"
         )
+    lines += ["", pooled_false_alarms(figures)]
     lines += [
         "",
         "| vehicle | fault | channel | detected | median latency (s) | frame AUROC "
@@ -353,7 +385,29 @@ def main() -> None:
         action="store_true",
         help="Rewrite the figures and table from the models and evaluations already there.",
     )
+    parser.add_argument(
+        "--train-only",
+        action="store_true",
+        help="Simulate the drives and train CFAM and SFAM at defaults, printing the time each "
+        "took; a later full run reuses the models and their times.",
+    )
+    parser.add_argument(
+        "--table-only",
+        action="store_true",
+        help="Rewrite the tables from bench/results/generalisation.json alone.",
+    )
     args = parser.parse_args()
+    if args.table_only:
+        write([])
+        print(pooled_false_alarms(json.loads(FIGURES.read_text())))
+        return
+    if args.train_only:
+        for vehicle in args.variants:
+            trained = variant_figures(vehicle, args)
+            minutes = {k: round(v / 60, 1) for k, v in trained["train_seconds"].items()}
+            both = (trained["train_seconds"]["cfam"] + trained["train_seconds"]["sfam"]) / 60
+            print(f"{vehicle} at {trained['commit']}: train CFAM + SFAM {both:.1f} min {minutes}")
+        return
     if args.collect_only:
         kept = json.loads(FIGURES.read_text()) if FIGURES.is_file() else []
         measured = {f["vehicle"]: f.get("commit", "unknown") for f in kept}

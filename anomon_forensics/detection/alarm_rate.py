@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .tail import TailFit, fit_tail, poisson_at_most, poisson_upper, rate_interval
+from .tail import TailFit, fit_tail, poisson_at_most, poisson_rate_interval, rate_interval
 from .triggers import TriggerRule, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
@@ -311,8 +311,8 @@ def calibrate_channel(
     if check is not None and contradicts(expected, *check):
         alarms, held_hours = check[0], check[1] / 60.0
         tail_rate, expected = expected, alarms / held_hours
-        low = min(low, poisson_upper(alarms - 1, 0.95) / held_hours)
-        high = max(high, poisson_upper(alarms, 0.05) / held_hours)
+        seen_low, seen_high = poisson_rate_interval(alarms, held_hours)
+        low, high = min(low, seen_low), max(high, seen_high)
     minutes = tail.hours * 60.0
     estimate = FalseAlarmEstimate(
         target_per_hour=per_hour,

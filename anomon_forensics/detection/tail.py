@@ -212,6 +212,13 @@ def poisson_upper(count: int, probability: float) -> float:
     return (low + high) / 2
 
 
+def poisson_rate_interval(count: int, hours: float, coverage: float = 0.9) -> tuple[float, float]:
+    """The exact (Garwood) interval of the rate behind ``count`` events in ``hours``."""
+    tail = (1.0 - coverage) / 2
+    low = poisson_upper(count - 1, 1.0 - tail) / hours if count else 0.0
+    return low, poisson_upper(count, tail) / hours
+
+
 def rate_interval(
     drives: Sequence[tuple[FloatArray, float]],
     level: float,
@@ -232,9 +239,7 @@ def rate_interval(
     hours = sum(h for _, h in drives)
     tail = (1.0 - coverage) / 2
     if not fit_tail(peaks, hours).fitted and hours > 0:
-        count = int(np.count_nonzero(peaks > level))
-        low = poisson_upper(count - 1, 1.0 - tail) / hours if count else 0.0
-        return low, poisson_upper(count, tail) / hours
+        return poisson_rate_interval(int(np.count_nonzero(peaks > level)), hours, coverage)
     rates = []
     pooled_shaping = None if shape_from is None else np.concatenate(list(shape_from))
     shaping = pooled_shaping
