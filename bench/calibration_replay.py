@@ -7,7 +7,7 @@
                                                   sensor-high-references sensor-choice-within
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
-                                                  scale-blur-2]
+                                                  scale-blur-2 held-out-switch tail-only]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
@@ -42,7 +42,10 @@ counts as a sensor fault too, so that CFAM's part sees a black frame); for CFAM'
 scale (``detection/command_scale.py``), ``steering-units`` (no monitor on a command scale,
 the calibration before it), ``sfam-scaled`` (SFAM on one too), ``scale-unblurred``,
 ``scale-blur-0.5`` and ``scale-blur-2`` (the commands spread over a tiny width, half a grid
-step or two steps either way instead of one). Each given variant runs in turn. Every
+step or two steps either way instead of one); for the expected false alarms,
+``held-out-switch`` (the tail's estimate unless the drives left out contradicted it, then
+theirs: the estimate before ``detection/held_out.py``) and ``tail-only`` (the tail's,
+whatever the drives left out raised). Each given variant runs in turn. Every
 channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of its class,
 as ``evaluate`` measures them.
 
@@ -669,15 +672,45 @@ VARIANTS = (
     "scale-unblurred",
     "scale-blur-0.5",
     "scale-blur-2",
+    "held-out-switch",
+    "tail-only",
 )
+
+
+def held_out_switch(rate: float, low: float, high: float, alarms: int, hours: float) -> Any:
+    """The estimate before the drives left out updated it by Bayes' rule: the tail's, unless
+    their alarms contradict it (Poisson, 5 %); then their own rate and the union of intervals."""
+    from anomon_forensics.detection.alarm_rate import contradicts
+    from anomon_forensics.detection.held_out import RateBelief
+    from anomon_forensics.detection.tail import poisson_rate_interval
+
+    if not contradicts(rate, alarms, hours * 60.0):
+        return RateBelief(rate, low, high)
+    seen_low, seen_high = poisson_rate_interval(alarms, hours)
+    return RateBelief(alarms / hours, min(low, seen_low), max(high, seen_high))
+
+
+def tail_only(rate: float, low: float, high: float, alarms: int, hours: float) -> Any:
+    """The fitted tail's estimate, whatever the drives left out raised."""
+    from anomon_forensics.detection.held_out import RateBelief
+
+    return RateBelief(rate, low, high)
 
 
 def use_variant(variant: str) -> None:
     """Calibrate as ``variant`` (:data:`VARIANTS`; the module docstring) from now on."""
-    from anomon_forensics.detection import alarm_rate, calibrate, command_scale, sensor, tail
+    from anomon_forensics.detection import (
+        alarm_rate,
+        calibrate,
+        command_scale,
+        held_out,
+        sensor,
+        tail,
+    )
 
     importlib.reload(sensor)
     importlib.reload(tail)
+    importlib.reload(held_out)
     importlib.reload(alarm_rate)
     importlib.reload(command_scale)
     importlib.reload(calibrate)
@@ -695,6 +728,10 @@ def use_variant(variant: str) -> None:
 
         command_scale.fit_scale = blurred  # type: ignore[assignment]
         calibrate.fit_scale = blurred  # type: ignore[assignment]
+    elif variant in ("held-out-switch", "tail-only"):
+        alarm_rate.updated_rate = (  # type: ignore[assignment]
+            held_out_switch if variant == "held-out-switch" else tail_only
+        )
     elif variant == "own-shape":
         alarm_rate._shape_source = lambda candidates: None  # type: ignore[assignment]
         alarm_rate._shared_shape = lambda candidates, per_hour: candidates  # type: ignore[assignment]
@@ -773,6 +810,8 @@ def main() -> None:
         for c in args.calibration_minutes
     ]
     in_use = None
+    #: per variant: [predicted alarms, alarms, hours, vehicles] on the unseen drives
+    pooled_by_variant: dict[str, list[float]] = {}
     for variant, vehicle, seconds, calibrating in settings:
         if variant != in_use:
             use_variant(variant)
@@ -834,6 +873,32 @@ def main() -> None:
                 f"in {hours * 60:.0f} min ({alarms / hours:.2g}/h)",
                 flush=True,
             )
+            together = pooled_by_variant.setdefault(variant, [0.0, 0, 0.0, 0])
+            together[0] += predicted * hours
+            together[1] += alarms
+            together[2] += hours
+            together[3] += 1
+    for variant, (expected, alarms, hours, vehicles) in pooled_by_variant.items():
+        print(pooled_line(variant, expected, int(alarms), hours, int(vehicles)), flush=True)
+
+
+def pooled_line(variant: str, expected: float, alarms: int, hours: float, vehicles: int) -> str:
+    """All vehicles' unseen nominal driving together, all channels: the false alarms their
+    calibrations predicted against those raised. One vehicle's half hour holds too few alarms
+    to test a prediction; together they can."""
+    from anomon_forensics.detection.tail import poisson_at_most, poisson_rate_interval
+
+    low, high = poisson_rate_interval(alarms, hours)
+    as_few = poisson_at_most(alarms, expected)
+    as_many = 1.0 - poisson_at_most(alarms - 1, expected)
+    ratio = expected / alarms if alarms else math.inf
+    return (
+        f"{vehicles} vehicles together ({variant}), all channels: predicted {expected:.1f} "
+        f"alarms in {hours:.2f} h ({expected / hours:.2g}/h), measured {alarms} "
+        f"({alarms / hours:.2g}/h, 90 % interval {low:.2g}-{high:.2g}): predicted/measured "
+        f"{ratio:.2g}; as few with probability {as_few:.2g}, as many with {as_many:.2g} if "
+        "the predictions held"
+    )
 
 
 if __name__ == "__main__":

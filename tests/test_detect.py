@@ -227,9 +227,10 @@ def test_held_out_alarms_too_many_for_the_tail_contradict_it() -> None:
     assert not contradicts(0.25, 0, 8.0)
 
 
-def test_drives_left_out_that_alarm_set_the_expected_rate() -> None:
+def test_drives_left_out_that_alarm_raise_the_expected_rate() -> None:
     """A tail fitted on four drives promises the target; each drive left out in turn shows a
-    burst the other three never held: the estimate is what the drives left out raised."""
+    burst the other three never held: the estimate moves from the tail's towards what the
+    drives left out raised, as ``held_out.updated_rate`` combines them."""
     rng = np.random.default_rng(6)
     drives = [nominal(rng, 2_400) for _ in range(4)]  # 8 min at 20 Hz
     drives[1][1_000:1_010] = 3.0  # one drive's burst, far over anything else
@@ -239,13 +240,15 @@ def test_drives_left_out_that_alarm_set_the_expected_rate() -> None:
     assert estimate.leave_one_out_alarms is not None
     assert estimate.leave_one_out_alarms >= 1
     assert estimate.tail_per_hour == pytest.approx(0.25, rel=1e-6)
-    assert estimate.per_hour == pytest.approx(estimate.leave_one_out_per_hour)
+    held_out_rate = estimate.leave_one_out_per_hour
+    assert held_out_rate is not None
+    assert 0.25 * 1.5 < estimate.per_hour < held_out_rate
     assert estimate.low <= estimate.per_hour <= estimate.high
-    assert "drives left out of the calibration in turn" in estimate.sentence()
+    assert "updated by the" in estimate.sentence()
     # An hour of nominal driving for 2 per hour: the drives left out agree with the tail.
     calm = calibrate_channel([nominal(rng, 12_000) for _ in range(6)], INTERVAL_NS, 2.0)
-    assert calm.estimate.tail_per_hour is None
-    assert calm.estimate.per_hour == pytest.approx(2.0, rel=1e-6)
+    assert calm.estimate.tail_per_hour == pytest.approx(2.0, rel=1e-6)
+    assert calm.estimate.per_hour == pytest.approx(2.0, rel=0.3)
 
 
 def test_episodes_never_span_two_drives() -> None:
@@ -263,8 +266,13 @@ def test_calibrated_rate_holds_on_unseen_nominal_driving(rule: str) -> None:
     result = calibrate_channel(calibration, INTERVAL_NS, 2.0, rule=rule)
     unseen = [nominal(rng, 72_000) for _ in range(4)]  # four hours
     measured = sum(alarm_onsets(result.rule.fires(d)) for d in unseen) / 4
-    assert result.estimate.per_hour == pytest.approx(2.0, rel=0.05)
-    assert result.estimate.low <= 2.0 <= result.estimate.high
+    estimate = result.estimate
+    assert estimate.tail_per_hour == pytest.approx(2.0, rel=0.05)  # the level is the target's
+    # The drives left out update the tail's figure towards what they raised.
+    held_out = estimate.leave_one_out_per_hour
+    assert held_out is not None
+    assert min(2.0, held_out) <= estimate.per_hour <= max(2.0, held_out)
+    assert estimate.low <= measured <= estimate.high
     assert 0.5 <= measured <= 6.0  # within a factor of 3 of the target, on unseen drives
     assert result.estimate.minutes == pytest.approx(60.0)
     assert result.estimate.leave_one_out_alarms is not None

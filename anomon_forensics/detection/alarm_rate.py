@@ -19,12 +19,11 @@ fit a light tail, and its level did not hold on driving it had not seen (``bench
 The estimate is stored with a 90 % interval (whole drives resampled, so that a tail that one
 drive's roads hold is seen as the chance it is), the minutes of driving it rests on, and a
 leave-one-drive-out check (each drive in turn is left out, the rest calibrate, and its alarms
-are counted). Where the drives left out raised more alarms than the fitted tail makes
-plausible (a one-sided Poisson test at :data:`HELD_OUT_SIGNIFICANCE`), the tail is
-contradicted by driving it was not fitted on: the expected rate is then the one seen on those
-drives, with its Poisson interval, and the tail's own figure is kept beside it. It is called
-supported only where a tail was fitted, its interval stays within :data:`SUPPORT_FACTOR` of
-the target, and the drives left out agree.
+are counted). The alarms of the drives left out update the tail's estimate and interval by
+Bayes' rule (``held_out.py``): they are driving the tail was not fitted on, but only minutes
+of it, so one alarm there moves a tight tail a little and a loose one more; the tail's own
+figure is kept beside the estimate. It is called supported only where a tail was fitted, its
+interval stays within :data:`SUPPORT_FACTOR` of the target, and the drives left out agree.
 """
 
 from __future__ import annotations
@@ -37,7 +36,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .tail import TailFit, fit_tail, poisson_at_most, poisson_rate_interval, rate_interval
+from .held_out import updated_rate
+from .tail import TailFit, fit_tail, poisson_at_most, rate_interval
 from .triggers import TriggerRule, cusum, kth_largest
 
 FloatArray = npt.NDArray[np.float64]
@@ -88,8 +88,9 @@ class FalseAlarmEstimate:
     leave_one_out_minutes: float | None
     supported: bool
     note: str
-    #: The fitted tail's own rate where the drives left out contradicted it (None: they did
-    #: not, and ``per_hour`` is the tail's).
+    #: The fitted tail's own rate, before the drives left out updated it (None: there was no
+    #: such check, or a calibration from before the update, whose ``per_hour`` is the tail's
+    #: unless the drives left out contradicted it).
     tail_per_hour: float | None = None
 
     @property
@@ -104,11 +105,11 @@ class FalseAlarmEstimate:
             f"{self.low:.2g}-{self.high:.2g}, from {self.minutes:.0f} min of nominal driving"
         )
         notes = []
-        if self.tail_per_hour is not None:
+        if self.tail_per_hour is not None and self.leave_one_out_alarms:
             notes.append(
-                f"as raised by drives left out of the calibration in turn: "
-                f"{self.leave_one_out_alarms} in {self.leave_one_out_minutes or 0:.0f} min, "
-                f"where the fitted tail expects {self.tail_per_hour:.2g} per hour"
+                f"the fitted tail's {self.tail_per_hour:.2g} per hour, updated by the "
+                f"{self.leave_one_out_alarms} alarm(s) that drives left out of the calibration "
+                f"in turn raised in {self.leave_one_out_minutes or 0:.0f} min"
             )
         if self.note:
             notes.append(self.note)
@@ -308,11 +309,10 @@ def calibrate_channel(
     low, high = rate_interval(per_drive, level, shape_from=shape_from)
     check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
     tail_rate = None
-    if check is not None and contradicts(expected, *check):
-        alarms, held_hours = check[0], check[1] / 60.0
-        tail_rate, expected = expected, alarms / held_hours
-        seen_low, seen_high = poisson_rate_interval(alarms, held_hours)
-        low, high = min(low, seen_low), max(high, seen_high)
+    if check is not None:
+        tail_rate = expected
+        belief = updated_rate(expected, low, high, check[0], check[1] / 60.0)
+        expected, low, high = belief.per_hour, belief.low, belief.high
     minutes = tail.hours * 60.0
     estimate = FalseAlarmEstimate(
         target_per_hour=per_hour,
