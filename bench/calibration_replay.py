@@ -20,7 +20,11 @@ to the unseen drives exactly as ``evaluate`` does, printing per vehicle and chan
 - the calibrated rule, its sensitivity (smallest constant score alarming within 1 s), the
   predicted false alarms per hour and whether the calibration called itself supported;
 - false alarms on the unseen nominal drives (measured, per hour);
-- event recall and median latency on the channel's own fault class.
+- event recall and median latency on the channel's own fault class;
+
+and, after the last vehicle, for each variant all channels' predicted false alarms against
+those raised on every vehicle's unseen drives together (with ``--folds``, on every
+vehicle's folds together): one vehicle's half hour holds too few to test a prediction.
 
 ``--candidates`` also prints, per monitor, every CUSUM rule its deviation channel chose from
 (reference quantile, episodes, whether a tail was fitted, its shape, the level and the
@@ -464,15 +468,16 @@ def folds(
     monitors: tuple[str, ...],
     calibration_minutes: float,
     fold_minutes: float = CALIBRATION_MINUTES,
-) -> None:
+) -> list[float] | None:
     """The variant's ``calibration_minutes`` of calibration driving cut into folds of
     ``fold_minutes``: each fold calibrates, and the false alarms are counted on the
     rest, so that a calibration's predicted rate meets many more nominal minutes than one
-    variant's unseen drives hold. The unseen drives are not read."""
+    variant's unseen drives hold. The unseen drives are not read. Returns all channels'
+    ``[predicted alarms, alarms, hours, beyond]`` over the folds (None: skipped)."""
     found = scored(vehicle, nominal_minutes, monitors, calibration_minutes, with_unseen=False)
     if found is None:
         print(f"{vehicle}: no trained models under bench/_data/generalisation; skipped")
-        return
+        return None
     parts = found[0]
     size = max(1, round(fold_minutes / 2))  # 120 s drives
     drives = min(len(p["calibration"]) for p in parts.values())
@@ -526,6 +531,7 @@ def folds(
             f"predicted/measured {ratio:.2g}; {beyond:.0f} mostly beyond the trained range",
             flush=True,
         )
+    return totals.get("all")
 
 
 #: The latency each fault class should alarm within (the issue's targets).
@@ -824,7 +830,11 @@ def main() -> None:
                 tail.fit_gpd = lambda excess: (0.0, float(np.mean(excess)))  # type: ignore[assignment]
         per_hour, minutes = args.false_alarms_per_hour, args.nominal_minutes
         if args.folds:
-            folds(vehicle, per_hour, minutes, monitors, calibrating, args.fold_minutes)
+            met = folds(vehicle, per_hour, minutes, monitors, calibrating, args.fold_minutes)
+            if met is not None:
+                together = pooled_by_variant.setdefault(f"{variant}, folds", [0.0, 0, 0.0, 0])
+                for i, value in enumerate((*met[:3], 1)):
+                    together[i] += value
             continue
         if args.latency_cost:
             latency_cost(vehicle, minutes, monitors, calibrating)
@@ -879,7 +889,7 @@ def main() -> None:
             together[2] += hours
             together[3] += 1
     for variant, (expected, alarms, hours, vehicles) in pooled_by_variant.items():
-        print(pooled_line(variant, expected, int(alarms), hours, int(vehicles)), flush=True)
+        print(pooled_line(variant, expected, round(alarms), hours, int(vehicles)), flush=True)
 
 
 def pooled_line(variant: str, expected: float, alarms: int, hours: float, vehicles: int) -> str:
