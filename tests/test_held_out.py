@@ -9,7 +9,7 @@ import pytest
 
 from anomon_forensics.detection.held_out import (
     LEAST_SPREAD,
-    log_normal_spread,
+    log_spreads,
     updated_rate,
 )
 
@@ -17,12 +17,18 @@ Z90 = 1.6448536269514722
 
 
 def naive_posterior_quantiles(
-    rate: float, sigma: float, alarms: int, hours: float, quantiles: list[float]
+    rate: float,
+    spreads: tuple[float, float],
+    alarms: int,
+    hours: float,
+    quantiles: list[float],
 ) -> list[float]:
     """The same posterior on a fine grid of the rate itself (not its log), with the
-    log-normal density written out: prior(lambda) * lambda^n * exp(-lambda * T)."""
+    belief's density written out: prior(lambda) * lambda^n * exp(-lambda * T), the prior a
+    log-normal of one spread below the median and of the other above, each holding half."""
     rates = np.linspace(1e-6, 200.0, 2_000_001)
-    prior = np.exp(-0.5 * ((np.log(rates) - math.log(rate)) / sigma) ** 2) / rates
+    sigma = np.where(rates < rate, spreads[0], spreads[1])
+    prior = np.exp(-0.5 * ((np.log(rates) - math.log(rate)) / sigma) ** 2) / (sigma * rates)
     density = prior * rates**alarms * np.exp(-rates * hours)
     cumulative = np.cumsum(density)
     cumulative /= cumulative[-1]
@@ -31,35 +37,44 @@ def naive_posterior_quantiles(
 
 @pytest.mark.parametrize(
     ("rate", "low", "high", "alarms", "hours"),
-    [(0.25, 0.03, 2.0, 1, 8 / 60), (0.25, 0.03, 2.0, 0, 8 / 60), (1.0, 0.2, 6.0, 3, 0.5)],
+    [
+        (0.25, 0.03, 2.0, 1, 8 / 60),
+        (0.25, 0.03, 2.0, 0, 8 / 60),
+        (1.0, 0.2, 6.0, 3, 0.5),
+        (0.25, 0.00023, 5.2, 1, 8 / 60),  # a lopsided bootstrap interval
+        (0.5, 0.0, 3.0, 2, 0.2),  # an interval from zero
+    ],
 )
 def test_the_update_equals_the_posterior_computed_on_the_rate_itself(
     rate: float, low: float, high: float, alarms: int, hours: float
 ) -> None:
     belief = updated_rate(rate, low, high, alarms, hours)
-    sigma = log_normal_spread(rate, low, high)
     median, lowest, highest = naive_posterior_quantiles(
-        rate, sigma, alarms, hours, [0.5, 0.05, 0.95]
+        rate, log_spreads(rate, low, high), alarms, hours, [0.5, 0.05, 0.95]
     )
     assert belief.per_hour == pytest.approx(median, rel=0.02)
     assert belief.low == pytest.approx(lowest, rel=0.02)
     assert belief.high == pytest.approx(highest, rel=0.02)
 
 
-def test_the_spread_is_read_from_the_interval() -> None:
-    sigma = 0.9
-    low, high = 0.5 * math.exp(-Z90 * sigma), 0.5 * math.exp(Z90 * sigma)
-    assert log_normal_spread(0.5, low, high) == pytest.approx(sigma, rel=1e-6)
-    # Where the interval starts at zero, its upper side alone gives it.
-    assert log_normal_spread(0.5, 0.0, high) == pytest.approx(sigma, rel=1e-6)
+def test_each_side_of_the_interval_gives_its_own_spread() -> None:
+    low, high = 0.5 * math.exp(-Z90 * 2.0), 0.5 * math.exp(Z90 * 0.9)
+    assert log_spreads(0.5, low, high) == pytest.approx((2.0, 0.9), rel=1e-6)
+    # Where the interval starts at zero, its upper side gives both.
+    assert log_spreads(0.5, 0.0, high) == pytest.approx((0.9, 0.9), rel=1e-6)
     # A point interval: the least spread, which a few held-out alarms hardly move.
-    assert log_normal_spread(0.5, 0.5, 0.5) == LEAST_SPREAD
+    assert log_spreads(0.5, 0.5, 0.5) == (LEAST_SPREAD, LEAST_SPREAD)
     assert updated_rate(0.5, 0.5, 0.5, 3, 0.1).per_hour == pytest.approx(0.5, rel=0.01)
 
 
 def test_without_held_out_driving_the_belief_is_unchanged() -> None:
     belief = updated_rate(0.25, 0.05, 1.5, 0, 0.0)
     assert (belief.per_hour, belief.low, belief.high) == (0.25, 0.05, 1.5)
+    # A moment of it: the posterior is the belief itself, its median and ends as given.
+    belief = updated_rate(0.25, 0.00023, 5.2, 0, 1e-9)
+    assert (belief.per_hour, belief.low, belief.high) == pytest.approx(
+        (0.25, 0.00023, 5.2), rel=0.02
+    )
 
 
 def test_one_alarm_moves_a_loose_tail_more_than_a_tight_one() -> None:

@@ -9,11 +9,13 @@ vehicles' unseen drives it made the pooled prediction 5 times too high
 (``bench/results.md``, Generalisation).
 
 Instead the two are combined by Bayes' rule. The tail's estimate and its bootstrap interval
-are read as a log-normal belief about the rate (median the estimate, the interval its 90 %
-range); the held-out count is a Poisson observation of that rate over the held-out hours.
-The estimate is the posterior median and the interval its 90 % range, so few held-out
-alarms move a well-supported tail little and a loose one much, and many alarms in much
-held-out driving dominate either.
+are read as a belief about the log of the rate: median the estimate, and each end of the
+interval its 5 % or 95 % point, a normal spread fitted to each side apart (a bootstrap over a
+few drives is lopsided: a resample without the drive that holds the tail gives a rate near
+zero, which says nothing about how high the rate may be). The held-out count is a Poisson
+observation of the rate over the held-out hours. The estimate is the posterior median and
+the interval its 90 % range, so a few held-out alarms move a well-supported tail little and a
+loose one more, and many alarms in much held-out driving outweigh either.
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ from statistics import NormalDist
 
 import numpy as np
 
-#: The least log-normal spread: where the interval is a point, the held-out count hardly
-#: moves the estimate, as the interval claims, and the arithmetic stays finite.
+#: The least spread of either side: where an end of the interval is the estimate itself, the
+#: held-out count hardly moves it that way, as the interval claims, and arithmetic stays finite.
 LEAST_SPREAD = 0.01
 #: Points of the posterior's grid over the log rate.
 GRID_POINTS = 4001
@@ -40,18 +42,18 @@ class RateBelief:
     high: float
 
 
-def log_normal_spread(rate: float, low: float, high: float, coverage: float = 0.9) -> float:
-    """The log-normal ``sigma`` whose central ``coverage`` range is ``low``-``high`` about
-    the median ``rate`` (from the upper side alone where ``low`` is 0), at least
-    :data:`LEAST_SPREAD`."""
+def log_spreads(rate: float, low: float, high: float, coverage: float = 0.9) -> tuple[float, float]:
+    """The normal spreads of the log rate below and above its median ``log(rate)`` that put
+    ``low`` and ``high`` at the central ``coverage`` range's ends; where ``low`` is 0, the
+    upper spread serves both sides. At least :data:`LEAST_SPREAD` each."""
     z = NormalDist().inv_cdf(0.5 + coverage / 2)
     if not (rate > 0 and math.isfinite(high) and high > 0):
-        return LEAST_SPREAD
-    if low > 0:
-        spread = (math.log(high) - math.log(low)) / (2 * z)
-    else:
-        spread = math.log(max(high, rate) / rate) / z
-    return max(spread, LEAST_SPREAD)
+        return LEAST_SPREAD, LEAST_SPREAD
+    above = max(math.log(max(high, rate) / rate) / z, LEAST_SPREAD)
+    if not low > 0:
+        return above, above
+    below = max(math.log(rate / min(low, rate)) / z, LEAST_SPREAD)
+    return below, above
 
 
 def updated_rate(
@@ -62,15 +64,22 @@ def updated_rate(
     ``coverage`` range. Unchanged where there was no such driving or no finite belief."""
     if not (hours > 0 and rate > 0 and math.isfinite(rate)):
         return RateBelief(rate, low, high)
-    centre, sigma = math.log(rate), log_normal_spread(rate, low, high, coverage)
+    centre = math.log(rate)
+    below, above = log_spreads(rate, low, high, coverage)
     # The grid covers the belief and the count's own likelihood alike, far into both tails.
     seen = math.log((alarms + 0.5) / hours)
-    start = min(centre, seen) - 10 * sigma - 5.0
-    stop = max(centre, seen) + 10 * sigma + 5.0
+    start = min(centre, seen) - 10 * below - 5.0
+    stop = max(centre, seen) + 10 * above + 5.0
     log_rate = np.linspace(start, stop, GRID_POINTS)
-    # Density over log rate: the normal belief times the Poisson likelihood lambda^n e^-lambda*T.
+    # The belief's density over the log rate: half a normal of each spread either side of the
+    # median, each scaled to hold half the mass; times the Poisson likelihood
+    # lambda^n e^(-lambda T).
+    spread = np.where(log_rate < centre, below, above)
     log_density = (
-        -0.5 * ((log_rate - centre) / sigma) ** 2 + alarms * log_rate - np.exp(log_rate) * hours
+        -0.5 * ((log_rate - centre) / spread) ** 2
+        - np.log(spread)
+        + alarms * log_rate
+        - np.exp(log_rate) * hours
     )
     weight = np.exp(log_density - log_density.max())
     cumulative = np.cumsum(weight)
