@@ -100,7 +100,7 @@ from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, r
 from anomon_forensics.detection.channels import SensorChannel, SensorPart
 from anomon_forensics.detection.command_scale import SCALED_MONITORS, CommandScale
 from anomon_forensics.detection.coverage import beyond_range
-from anomon_forensics.detection.tail import poisson_upper
+from anomon_forensics.detection.tail import poisson_rate_interval
 from anomon_forensics.detection.triggers import TriggerRule
 from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.evaluation.metrics import event_outcome, hit_rate, roc_auc
@@ -113,7 +113,7 @@ from anomon_forensics.scoring.energy import curve_minimum
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
-from generalisation import CALIBRATION_MINUTES  # noqa: E402
+from generalisation import CALIBRATION_MINUTES, prediction_test  # noqa: E402
 from sfam_pooling import pooled_deviation  # noqa: E402
 
 CACHE = ROOT / "bench" / "_data" / "replay"
@@ -523,11 +523,11 @@ def folds(
         predicted = expected / hours
         ratio = predicted / (alarms / hours) if alarms else math.inf
         count = round(alarms)
-        low, high = poisson_upper(count - 1, 0.95) / hours, poisson_upper(count, 0.05) / hours
+        low, high = poisson_rate_interval(count, hours)
         print(
             f"{vehicle:8} folds together {channel:12} predicted {predicted:.2g}/h "
             f"({expected:.1f} alarms), measured {count} in {hours * 60:.0f} min "
-            f"({count / hours:.2g}/h, 90 % interval {low if count else 0.0:.2g}-{high:.2g}): "
+            f"({count / hours:.2g}/h, 90 % interval {low:.2g}-{high:.2g}): "
             f"predicted/measured {ratio:.2g}; {beyond:.0f} mostly beyond the trained range",
             flush=True,
         )
@@ -896,11 +896,7 @@ def pooled_line(variant: str, expected: float, alarms: int, hours: float, vehicl
     """All vehicles' unseen nominal driving together, all channels: the false alarms their
     calibrations predicted against those raised. One vehicle's half hour holds too few alarms
     to test a prediction; together they can."""
-    from anomon_forensics.detection.tail import poisson_at_most, poisson_rate_interval
-
-    low, high = poisson_rate_interval(alarms, hours)
-    as_few = poisson_at_most(alarms, expected)
-    as_many = 1.0 - poisson_at_most(alarms - 1, expected)
+    low, high, as_few, as_many = prediction_test(alarms, hours, expected)
     ratio = expected / alarms if alarms else math.inf
     return (
         f"{vehicles} vehicles together ({variant}), all channels: predicted {expected:.1f} "

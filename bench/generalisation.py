@@ -269,6 +269,15 @@ def _count(value: int | None) -> str:
     return "-" if value is None else str(value)
 
 
+def prediction_test(raised: int, hours: float, expected: float) -> tuple[float, ...]:
+    """``raised`` false alarms in ``hours`` against ``expected`` ones: the 90 % interval of the
+    measured rate, and how likely as few and as many would be if the prediction held."""
+    low, high = poisson_rate_interval(raised, hours)
+    as_few = poisson_at_most(raised, expected)
+    as_many = 1.0 - poisson_at_most(raised - 1, expected)
+    return low, high, as_few, as_many
+
+
 def pooled_false_alarms(figures: list[dict[str, Any]]) -> str:
     """All variants' unseen nominal driving together: the false alarms raised, against what
     each variant's ``calibrate`` predicted for its own hours. One variant's half hour holds
@@ -276,9 +285,7 @@ def pooled_false_alarms(figures: list[dict[str, Any]]) -> str:
     hours = sum(f["unseen_nominal_hours"] for f in figures)
     raised = sum(int(f["false_alarms"]) for f in figures)
     expected = sum(f["predicted_per_hour"] * f["unseen_nominal_hours"] for f in figures)
-    low, high = poisson_rate_interval(raised, hours)
-    at_most = poisson_at_most(raised, expected)
-    at_least = 1.0 - poisson_at_most(raised - 1, expected)
+    low, high, at_most, at_least = prediction_test(raised, hours, expected)
     return (
         f"All {len(figures)} variants together: {raised} false alarms in {hours:.2f} h of "
         f"unseen nominal driving ({raised / hours:.1f} per hour, 90 % interval "
