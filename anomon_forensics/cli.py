@@ -490,9 +490,17 @@ def train_sfam_command(
         int,
         typer.Option(
             "--stride",
-            help="Train at every stride-th frame of the logs (0: a step of about 0.2 s).",
+            help="Train at every stride-th frame of the logs (0: a step of about --step-s).",
         ),
     ] = 0,
+    step_s: Annotated[
+        float,
+        typer.Option(
+            "--step-s",
+            help="Seconds one prediction step spans with --stride 0, whatever the camera's "
+            "rate (longer: steering shows more in the image).",
+        ),
+    ] = 0.2,
     copy_penalty: Annotated[
         float,
         typer.Option("--copy-penalty", help="Weight of the SSIM(pred, x_t) term (paper: 0.5)."),
@@ -555,6 +563,7 @@ def train_sfam_command(
             batch_size=batch_size,
             lr=lr,
             stride=stride,
+            step_s=step_s,
             copy_penalty=copy_penalty,
             sequences_per_epoch=sequences_per_epoch,
             ranking=ranking,

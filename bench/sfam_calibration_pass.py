@@ -27,7 +27,7 @@ from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.simulate.variants import VARIANTS
 from anomon_forensics.train.data import load_frames
 from anomon_forensics.train.progress import TrainingProgress
-from anomon_forensics.train.sfam import STEP_S, SfamTrainer, SfamTrainOptions
+from anomon_forensics.train.sfam import STEP_S, SfamTrainer, SfamTrainOptions, step_frames
 
 
 def best_seconds(runs: dict[str, object], rounds: int) -> dict[str, float]:
@@ -45,7 +45,7 @@ def measure(variant: str, seconds: float, rounds: int, folder: Path) -> str:
     path = folder / f"{variant}.mcap"
     simulate(path, SimConfig(seconds=seconds, seed=7, vehicle=variant))
     frames = load_frames([path], (64, 48))
-    stride = max(1, round(STEP_S * 1e9 / frames.frame_interval_ns))
+    stride = step_frames(STEP_S, frames.frame_interval_ns)
     trainer = SfamTrainer(frames, SfamTrainOptions(stride=stride, quiet=True))
     chosen = trainer.calibration_ends()
     timed = best_seconds(

@@ -31,7 +31,7 @@ from generalisation import DATA, drives  # noqa: E402
 from anomon_forensics.allocator import keep_freed_memory  # noqa: E402
 from anomon_forensics.models.sfam import SfamConfig  # noqa: E402
 from anomon_forensics.train.data import load_frames  # noqa: E402
-from anomon_forensics.train.sfam import STEP_S, SfamTrainer, SfamTrainOptions  # noqa: E402
+from anomon_forensics.train.sfam import STEP_S, SfamTrainer, SfamTrainOptions, step_frames  # noqa: E402
 
 FOLLOWS_SPREAD, FOLLOWS_DEVIATION = 0.01, 0.25
 
@@ -43,7 +43,7 @@ def follows_at(gain: float, args: argparse.Namespace) -> int | None:
     logs = drives(DATA / args.variant, args.variant, 0.0, 0)["sfam"]
     config = SfamConfig.preset(options.preset)
     frames = load_frames(logs, (config.width, config.height), options.held_back_fraction)
-    stride = max(1, round(STEP_S * 1e9 / frames.frame_interval_ns))
+    stride = step_frames(STEP_S, frames.frame_interval_ns)
     trainer = SfamTrainer(frames, replace(options, stride=stride))
     batches = np.random.default_rng(0)
     started, first = time.perf_counter(), None

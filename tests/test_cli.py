@@ -94,6 +94,16 @@ def test_train_sfam_refuses_a_command_gain_that_is_not_positive(gain: str, tmp_p
     assert not out.exists()
 
 
+@pytest.mark.parametrize("step", ["0", "-0.2", "3"])
+def test_train_sfam_refuses_a_step_out_of_range(step: str, tmp_path: Path) -> None:
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(b"not a log")
+    out = tmp_path / "sfam.pt"
+    code, _, err = run("train", "sfam", str(damaged), "--out", str(out), "--step-s", step)
+    one_line_error(code, err, "--step-s must be more than 0 and at most 2 seconds")
+    assert not out.exists()
+
+
 def test_missing_path(tmp_path: Path) -> None:
     code, _, err = run("inspect", str(tmp_path / "nope.mcap"))
     one_line_error(code, err, "nope.mcap", "no such file")

@@ -26,7 +26,13 @@ from anomon_forensics.shipped import CFAM as SHIPPED_CFAM
 from anomon_forensics.shipped import SFAM as SHIPPED_SFAM
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.data import load_frames
-from anomon_forensics.train.sfam import SfamTrainer, SfamTrainOptions, sequence_ends, train_sfam
+from anomon_forensics.train.sfam import (
+    SfamTrainer,
+    SfamTrainOptions,
+    sequence_ends,
+    step_frames,
+    train_sfam,
+)
 
 #: The keys save_model adds to every model file.
 HEADER = ("format", "version", "kind")
@@ -273,6 +279,26 @@ def test_train_writes_a_loadable_model(nominal_drive: Path, tmp_path: Path) -> N
     assert curves.shape == (2, 15)
     assert scores.deviation.shape == (2,)  # type: ignore[attr-defined]
     assert monitor.predict(history, np.zeros((2, 5))).shape == (2, 16, 24, 3)
+
+
+def test_a_step_in_seconds_sets_the_stride_at_the_cameras_rate(
+    nominal_drive: Path, tmp_path: Path
+) -> None:
+    # 0.4 s: 4 frames at 10 Hz, 6 at 15 Hz, 12 at 30 Hz; never under one frame.
+    assert [step_frames(0.4, int(1e9 / hz)) for hz in (10, 15, 30)] == [4, 6, 12]
+    assert step_frames(0.01, int(1e9 / 20)) == 1
+    interval = load_frames([nominal_drive], (24, 16)).frame_interval_ns
+    options = SfamTrainOptions(
+        preset="small", epochs=1, adversarial_epochs=0, sequences_per_epoch=32, quiet=True
+    )
+    out = tmp_path / "sfam.pt"
+    train_sfam([nominal_drive], out, replace(options, stride=0, step_s=0.3))
+    stride = round(0.3e9 / interval)
+    assert stride > 1
+    assert load_model(out, "sfam")["frame_interval_ns"] == stride * interval
+    for wrong in (0.0, -0.2, 5.0):
+        with pytest.raises(UsageError, match="--step-s"):
+            train_sfam([nominal_drive], tmp_path / "w.pt", replace(options, stride=0, step_s=wrong))
 
 
 def test_the_ranking_hinge_is_part_of_the_loss_and_the_best_epoch_is_kept(

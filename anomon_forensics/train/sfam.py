@@ -54,9 +54,14 @@ from .progress import TrainingProgress
 from .schedule import SCHEDULES, scheduled_rate, set_rate
 from .sfam_loss import PredictionLoss
 
-#: The time one SFAM step spans when the stride is left to the trainer (``stride=0``): the
-#: shipped 20 Hz recipe's 4 frames.
+#: The time one SFAM step spans by default when the stride is left to the trainer
+#: (``stride=0``): the shipped 20 Hz recipe's 4 frames.
 STEP_S = 0.2
+
+
+def step_frames(step_s: float, frame_interval_ns: int) -> int:
+    """The stride, in frames, nearest ``step_s`` seconds at the camera's frame interval."""
+    return max(1, round(step_s * 1e9 / frame_interval_ns))
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ class SfamTrainOptions(TrainOptions):
     grid_size: int = 15
     #: Train at every ``stride``-th frame (a longer interval makes steering's effect larger).
     stride: int = 1
+    #: With ``stride`` 0: the stride nearest this many seconds, whatever the camera's rate.
+    step_s: float = STEP_S
     #: Weight of the SSIM(pred, x_t) term that discourages copying the last frame (paper: 0.5).
     copy_penalty: float = 0.5
     #: Train on this many randomly drawn sequences per epoch (0: all of them).
@@ -391,7 +398,9 @@ def train_sfam(
     if options.epochs < 1 or options.adversarial_epochs < 0:
         raise UsageError("--epochs must be at least 1 and --adversarial-epochs at least 0")
     if options.stride < 0:
-        raise UsageError("--stride must be at least 1, or 0 for a step of about 0.2 s")
+        raise UsageError("--stride must be at least 1, or 0 for a step of about --step-s")
+    if not 0 < options.step_s <= 2:
+        raise UsageError("--step-s must be more than 0 and at most 2 seconds")
     if options.lr_schedule not in SCHEDULES:
         raise UsageError(f"--lr-schedule must be one of {', '.join(SCHEDULES)}")
     if not options.command_gain > 0:
@@ -406,8 +415,8 @@ def train_sfam(
     if options.init:  # refused before the logs are read, not after
         initial_weights(Path(options.init), config)
     frames = load_frames(paths, (config.width, config.height), options.held_back_fraction, drive)
-    if options.stride == 0:  # one step of about STEP_S, whatever the camera's rate
-        options = replace(options, stride=max(1, round(STEP_S * 1e9 / frames.frame_interval_ns)))
+    if options.stride == 0:  # one step of about step_s, whatever the camera's rate
+        options = replace(options, stride=step_frames(options.step_s, frames.frame_interval_ns))
     trainer = SfamTrainer(frames, options)
     total = options.epochs + options.adversarial_epochs
     run_epochs(trainer, "sfam", total, out, frames, options, trainer.ranks)
