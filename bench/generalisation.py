@@ -361,11 +361,11 @@ def markdown(figures: list[dict[str, Any]]) -> str:
 
 def write(figures: list[dict[str, Any]]) -> None:
     """Merge this run's variants into the stored figures (a rerun of one variant keeps the
-    others') and write both files."""
+    others', and each variant keeps its row's place) and write both files."""
     FIGURES.parent.mkdir(parents=True, exist_ok=True)
     kept = json.loads(FIGURES.read_text()) if FIGURES.is_file() else []
-    names = {f["vehicle"] for f in figures}
-    figures = [f for f in kept if f["vehicle"] not in names] + figures
+    rerun = {f["vehicle"]: f for f in figures}
+    figures = [rerun.pop(f["vehicle"], f) for f in kept] + list(rerun.values())
     FIGURES.write_text(json.dumps(figures, indent=2) + "\n")
     text = RESULTS.read_text() if RESULTS.is_file() else "# Results\n"
     head, _, rest = text.partition("## Generalisation")
