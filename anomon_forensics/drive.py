@@ -38,7 +38,7 @@ from .ingest import (
     pick_steering,
     stamp_ns,
 )
-from .ingest.decode import ImageError, camera_grey, grey_detail, steering_value
+from .ingest.decode import ImageError, camera_grey, scene_detail, steering_value
 from .times import parse_time
 
 TimeSource = Literal["header", "log"]
@@ -121,7 +121,8 @@ class FrameBatch:
     """A batch of decoded frames: ``index``, ``stamp_ns``, ``steering``, ``steering_next``
     are ``(B,)``; ``images`` is ``(B, H, W, 3)`` uint8 RGB; ``extra`` the same frames at other
     sizes; ``detail (B,)`` each frame's fine detail at the camera's own size
-    (``ingest.decode.grey_detail``; NaN unless asked for). ``index`` points into the plan."""
+    (``ingest.decode.scene_detail``, 0 for a blank frame; NaN unless asked for). ``index``
+    points into the plan."""
 
     index: npt.NDArray[np.int64]
     stamp_ns: npt.NDArray[np.int64]
@@ -389,7 +390,7 @@ class Drive:
                 for target, buffer in buffers.items():
                     buffer[len(picked)] = decoders[target].decode(decoded, msgtype)
                 if detail and position >= detail_from:
-                    details[len(picked)] = grey_detail(camera_grey(decoded, msgtype))
+                    details[len(picked)] = scene_detail(camera_grey(decoded, msgtype))
                 picked.append(position)
             except (ImageError, DecodeError, KeyError, ValueError):
                 # Counted once per frame, however many passes (scoring, evidence) meet it.

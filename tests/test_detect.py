@@ -330,10 +330,21 @@ def test_the_detail_feature_flags_a_noisy_camera_the_curves_miss() -> None:
     test_detail = 6.0 * np.exp(rng.normal(0, 0.1, 100))
     test_detail[20:40] *= 4.0  # pixel noise
     test_detail[60:80] *= 0.2  # dusk or fog: less detail is no sensor fault by itself
+    test_detail[85:95] = 0.0  # a blank frame (black, white, covered): a fault
     score = norm.score(test_curves, 1, test_detail)
     nominal_high = max(np.nanmax(norm.score(c, 1, d)) for c, d in zip(curves, details, strict=True))
     assert score[20:40].min() > 1.5 * nominal_high
-    assert np.nanmax(np.delete(score, np.r_[20:40])) < 1.5 * nominal_high
+    assert score[85:95].min() > 10 * nominal_high
+    assert np.nanmax(np.delete(score, np.r_[20:40, 85:95])) < 1.5 * nominal_high
+    # Blank frames among the nominal ones do not move the norm: they are no nominal detail.
+    blanked = [d.copy() for d in details]
+    blanked[1][100:130] = 0.0
+    without = [d.copy() for d in details]
+    without[1][100:130] = np.nan
+    for field in ("floor", "centre", "scale"):
+        np.testing.assert_array_equal(
+            getattr(fit_norm(curves, blanked), field), getattr(fit_norm(curves, without), field)
+        )
     # A norm from before the detail feature reads the curves only, detail given or not.
     old = fit_norm(curves)
     assert old.centre.size == 3

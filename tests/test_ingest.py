@@ -17,7 +17,7 @@ from anomon_forensics.errors import (
 )
 from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.ingest import sniff_format
-from anomon_forensics.ingest.decode import camera_grey, grey_detail
+from anomon_forensics.ingest.decode import BLANK_GREY_STD, camera_grey, grey_detail, scene_detail
 from anomon_forensics.scoring.images import image_detail
 from anomon_forensics.simulate import SimConfig, simulate
 
@@ -270,6 +270,36 @@ def test_grey_detail_is_image_detail_of_a_grey_frame() -> None:
     rgb = np.repeat(grey[None, :, :, None], 3, axis=3)  # (1, 30, 41, 3)
     assert grey_detail(grey) == pytest.approx(float(image_detail(rgb)[0]), rel=1e-6)
     assert np.isnan(grey_detail(grey[:1]))
+
+
+def test_a_blank_frame_has_no_scene_detail() -> None:
+    rng = np.random.default_rng(5)
+    black = rng.integers(0, 6, (48, 64), dtype=np.uint8)  # a dark sensor's noise
+    white = np.full((48, 64), 255, dtype=np.uint8)
+    scene = rng.integers(0, 256, (48, 64), dtype=np.uint8)
+    assert grey_detail(black) > 0.3
+    assert scene_detail(black) == 0.0
+    assert scene_detail(white) == 0.0
+    assert scene_detail(scene) == grey_detail(scene)
+    # Just over the blank spread, a frame is measured as any other.
+    faint = (np.arange(48 * 64).reshape(48, 64) % 2 * 2 * (BLANK_GREY_STD + 0.1)).astype(np.uint8)
+    assert scene_detail(faint) == grey_detail(faint) > 0
+    assert np.isnan(scene_detail(black[:1]))
+
+
+def test_a_blackout_drive_gives_no_detail_inside_the_fault_only(tmp_path: Path) -> None:
+    log = tmp_path / "blackout.mcap"
+    simulate(log, SimConfig(scenario="blackout", seconds=14, seed=3))
+    fault = read_truth(log)["fault_intervals"][0]
+    with open_drive(log) as drive:
+        batches = list(drive.batches((64, 48), 32, detail=True))
+    stamps = np.concatenate([b.stamp_ns for b in batches])
+    detail = np.concatenate([b.detail for b in batches])
+    inside = (stamps >= fault["start_ns"]) & (stamps <= fault["end_ns"])
+    assert 5 < inside.sum() < inside.size - 5
+    # A frame stamped at either edge may still show the scene.
+    assert (detail[inside] == 0.0).mean() > 0.9
+    assert (detail[~inside] > 1.0).all()
 
 
 def test_camera_grey_keeps_every_second_pixel_of_a_wide_frame() -> None:

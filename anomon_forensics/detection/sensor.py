@@ -6,15 +6,17 @@ SFAM's best DSSIM: noise and black frames fit badly), how far the curve rises ab
 flat curve: the image no longer says anything about the command) and how much it changed
 since the last frame (a frozen camera repeats one curve exactly). The curves alone do not
 tell heavy pixel noise from a hard scene on every vehicle, so a fourth feature is taken from
-the frame itself: its fine detail at the camera's own size (``ingest.decode.grey_detail``),
+the frame itself: its fine detail at the camera's own size (``ingest.decode.scene_detail``),
 which noise raises far above any nominal frame. (Measured on a monitor's shrunken input
 image, as model files calibrated before ``detail_at`` do, most of the noise is averaged
 away: ``bench/noise_detail.py``.) Only a rise counts: detail also falls with dusk, fog or a
-low-contrast road, and a black or covered lens is told by the curves already. Each feature
-is taken as a logarithm and compared with nominal driving by a robust z-score, on the side a
-failing camera moves it to; a frame's sensor score is the largest of them, calibrated and
-triggered like a deviation. Model files calibrated before the detail feature have three
-features and are scored on those.
+low-contrast road. The exception is a blank frame (black, white or a covered lens, to which
+``scene_detail`` gives no detail at all), whose fall counts too: the curves do not always
+tell it (CFAM's on a near-black frame look nominal), and no light makes a working camera's
+frame blank. Each feature is taken as a logarithm and compared with nominal driving by a
+robust z-score, on the side a failing camera moves it to; a frame's sensor score is the
+largest of them, calibrated and triggered like a deviation. Model files calibrated before the
+detail feature have three features and are scored on those.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 FEATURES = ("fit", "spread", "change", "detail")
+DETAIL = FEATURES.index("detail")
 #: Which way each feature leaves nominal driving when the camera fails: +1 only upwards (a
 #: worse best fit), -1 only downwards (a flatter curve), 0 both (a frozen curve changes less,
 #: a noisy one more), +1 for the image detail (noise adds it; less of it is often the light).
@@ -101,6 +104,9 @@ class SensorNorm:
         signed = (logged - self.centre) / self.scale
         sides = SIDES[:used]
         z = np.where(sides == 0, np.abs(signed), np.maximum(sides * signed, 0.0))
+        if used > DETAIL:
+            blank = features[:, DETAIL] == 0.0
+            z[blank, DETAIL] = np.abs(signed[blank, DETAIL])
         finite = np.isfinite(z)
         best = np.where(finite, z, -np.inf).max(axis=1)
         return np.where(finite.any(axis=1), best, np.nan)
@@ -131,7 +137,9 @@ def _features(curves: list[npt.NDArray[np.floating]], details: Details) -> list[
     """Each drive's ``(F, K)`` features: all four with ``details``, the curves' three without."""
     if details is None:
         return [curve_features(c)[:, :3] for c in curves]
-    return [curve_features(c, 1, d) for c, d in zip(curves, details, strict=True)]
+    # A blank frame's detail is no nominal frame's: it does not move the norm.
+    kept = [np.where(np.asarray(d) == 0.0, np.nan, d) for d in details]
+    return [curve_features(c, 1, d) for c, d in zip(curves, kept, strict=True)]
 
 
 def fit_norm(curves: list[npt.NDArray[np.floating]], details: Details = None) -> SensorNorm:

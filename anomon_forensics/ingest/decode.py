@@ -288,6 +288,22 @@ def grey_detail(grey: np.ndarray) -> float:
     return (across + down) / 2.0
 
 
+#: A frame whose grey levels have a standard deviation under this shows no scene: black,
+#: saturated white, or a covered lens. The nominal frames of every simulated variant spread
+#: by 21 or more (``bench/blank_frames.py``), a dark frame still holds its lights and edges.
+BLANK_GREY_STD = 2.0
+
+
+def scene_detail(grey: np.ndarray) -> float:
+    """``(H, W)`` uint8 grey -> :func:`grey_detail`, or 0 for a blank frame (a grey standard
+    deviation under :data:`BLANK_GREY_STD`): what differs between its neighbouring pixels is
+    the sensor's noise, not the detail of a scene."""
+    detail = grey_detail(grey)
+    if np.isfinite(detail) and float(cv2.meanStdDev(grey)[1][0, 0]) < BLANK_GREY_STD:
+        return 0.0
+    return detail
+
+
 def steering_value(message: Any, field: str) -> float:
     """The steering value at ``field`` as a float (NaN when it is not a number)."""
     value = get_field(message, field)

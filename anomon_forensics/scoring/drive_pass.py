@@ -29,7 +29,7 @@ class MonitorScores:
     the deviation of the recorded command from it and the fine detail of the frame the score
     sits on, for the sensor channel, in the monitor's input image (``detail``,
     ``scoring.images.image_detail``: what model files calibrated before ``camera_detail``
-    read) and at the camera's own size (``camera_detail``, ``ingest.decode.grey_detail``),
+    read) and at the camera's own size (``camera_detail``, ``ingest.decode.scene_detail``),
     ``(F,)`` each (NaN: not scored), and the model record they came from."""
 
     name: str

@@ -20,7 +20,7 @@ class FrameSet:
 
     ``images: (F, H, W, 3)`` uint8 RGB; ``steering``, ``steering_next``: ``(F,)``;
     ``camera_detail: (F,)`` each held-back frame's fine detail at the camera's size (for the
-    sensor channel's calibration, ``ingest.decode.grey_detail``; NaN on training frames, and
+    sensor channel's calibration, ``ingest.decode.scene_detail``; NaN on training frames, and
     on every frame where it was not asked for);
     ``log_index``: ``(F,)`` which input log each frame came from; ``held_back``: ``(F,)`` True
     for the last part of every log (the validation and calibration frames).
