@@ -290,7 +290,7 @@ def grey_detail(grey: np.ndarray) -> float:
 
 #: A frame whose grey levels have a standard deviation under this shows no scene: black,
 #: saturated white, or a covered lens. The nominal frames of every simulated variant spread
-#: by 21 or more (``bench/blank_frames.py``), a dark frame still holds its lights and edges.
+#: by 11 or more (the van's at dusk, ``bench/blank_frames.py``): a dark scene keeps its edges.
 BLANK_GREY_STD = 2.0
 
 
