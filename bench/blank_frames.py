@@ -8,7 +8,9 @@ every variant's nominal drives of ``bench/generalisation.py`` (calibration and u
 every ``--every``-th frame) and its ``blackout`` fault drives (every frame), and prints per
 variant the nominal frames' lowest grey standard deviation and 0.1 % quantile, how many of
 them are blank (a false blank would be a sensor alarm on a working camera), and the share of
-the blackout windows' frames that are blank with their highest standard deviation. Written to
+the blackout windows' frames that are blank with their highest standard deviation; and, from
+the variant's calibrated CFAM and SFAM, the score a blank frame gets in each sensor part
+against the persistent score the part needs to alarm within a second. Written to
 ``bench/results/blank_frames.txt``.
 """
 
@@ -20,7 +22,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
+from anomon_forensics.detection.calibrate import stored_sensor_norm
+from anomon_forensics.detection.sensor import DETAIL
 from anomon_forensics.drive import open_drive
 from anomon_forensics.ingest.decode import BLANK_GREY_STD, camera_grey, scene_detail
 
@@ -47,6 +52,24 @@ def grey_spread(log: Path, every: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
             stamp = message.log_time_ns
             inside.append(any(start <= stamp <= end for start, end in faults))
     return np.array(spread), np.array(blank), np.array(inside)
+
+
+def blank_scores(models: Path) -> str:
+    """Per sensor part: a blank frame's score (its detail feature's robust z-score) and the
+    persistent score the part needs to alarm within a second."""
+    parts = []
+    for kind in ("cfam", "sfam"):
+        path = models / f"{kind}.pt"
+        record = torch.load(path, weights_only=True) if path.is_file() else {}
+        norm = stored_sensor_norm(record)
+        if norm is None or norm.centre.size <= DETAIL:
+            continue
+        # No curve: only the detail feature is scored.
+        score = float(norm.score(np.full((1, 2), np.nan), 1, np.zeros(1))[0])
+        detection = record["detection"]
+        needs = detection["sensor"][detection["rule"]]["sensitivity"]
+        parts.append(f"{kind} part: blank frame {score:.1f}, needs {needs:.1f}")
+    return "; ".join(parts) or "no calibrated sensor parts"
 
 
 def main() -> None:
@@ -82,7 +105,7 @@ def main() -> None:
             f"{nominal_spread.min():.1f}, 0.1 % quantile {np.quantile(nominal_spread, 0.001):.1f}, "
             f"blank {int(nominal_blank.sum())}; blackout windows ({window_spread.size} frames): "
             f"blank {window_blank.mean():.3f}, grey std highest {window_spread.max():.2f}, "
-            f"median {np.median(window_spread):.2f}"
+            f"median {np.median(window_spread):.2f}; {blank_scores(folder / 'models')}"
         )
         print(line, flush=True)
         lines.append(line)
