@@ -4,10 +4,13 @@
 
 On the paper's network (3x128x128 input) with random weights: frames per second of energy
 curves at N = 15 and N = 101 by the exact fast path and by the naive per-candidate forward,
-in the same run, and the ratio. Then training steps (batch 64, D and G, contrastive term on):
-the shared-tower step of ``CfamTrainer.train_step`` against ``naive_train_step`` (one
-discriminator pass per command), interleaved over ``--train-rounds`` rounds of 4 steps each,
-and the ratio; then the wall time of one epoch over ``--train-frames`` frames.
+in the same run, and the ratio; the fast path also on the channels-last view of decoded
+frames that ``analyze`` hands it. Then training steps (batch 64, D and G, contrastive term
+on): the shared-tower step of ``CfamTrainer.train_step`` on the plain ``(B, 3, S, S)`` batch
+it trains on, the same step on a channels-last batch (how training ran before), and
+``naive_train_step`` (one discriminator pass per command), interleaved over
+``--train-rounds`` rounds of 4 steps each, and the ratios; then the wall time of one epoch
+over ``--train-frames`` frames.
 """
 
 from __future__ import annotations
@@ -25,8 +28,10 @@ from anomon_forensics.train.data import FrameSet
 from anomon_forensics.train.progress import TrainingProgress
 
 
-def frames_per_second(run: object, frames: int, batch: int) -> float:
-    images = torch.rand(batch, 3, 128, 128)
+def frames_per_second(
+    run: object, frames: int, batch: int, layout: torch.memory_format = torch.contiguous_format
+) -> float:
+    images = torch.rand(batch, 3, 128, 128).contiguous(memory_format=layout)
     run(images)  # warm-up
     start = time.perf_counter()
     for _ in range(frames // batch):
@@ -69,15 +74,20 @@ def main() -> None:
             max(args.batch, args.frames // 8),
             args.batch,
         )
+        viewed = frames_per_second(scorer.curves, args.frames, args.batch, torch.channels_last)
         print(
             f"N={n:>4}: fast {fast:8.1f} frames/s, naive {naive:8.1f} frames/s, "
-            f"fast/naive {fast / naive:6.1f}x"
+            f"fast/naive {fast / naive:6.1f}x; fast on channels-last frames {viewed:8.1f} "
+            f"frames/s ({viewed / fast:.2f}x)"
         )
     frames = synthetic_frames(args.train_frames + 64)
     frames.held_back[-64:] = True
     trainer = CfamTrainer(frames, CfamTrainOptions(epochs=1, quiet=True))
     steps = {
         "shared tower": trainer.train_step,
+        "channels-last": lambda u, x: trainer.train_step(
+            u, x.contiguous(memory_format=torch.channels_last)
+        ),
         "naive": lambda u, x: naive_train_step(trainer, u, x),
     }
     seconds_of = dict.fromkeys(steps, 0.0)
@@ -92,8 +102,10 @@ def main() -> None:
                 seconds_of[name] += time.perf_counter() - start
     count = 4 * args.train_rounds
     for name, seconds in seconds_of.items():
-        print(f"training step, {name:>12}: {seconds / count * 1e3:7.1f} ms ({count} steps)")
-    print(f"shared tower / naive: {seconds_of['naive'] / seconds_of['shared tower']:.2f}x faster")
+        print(f"training step, {name:>13}: {seconds / count * 1e3:7.1f} ms ({count} steps)")
+    fast = seconds_of["shared tower"]
+    print(f"shared tower / naive: {seconds_of['naive'] / fast:.2f}x faster")
+    print(f"plain batch / channels-last batch: {seconds_of['channels-last'] / fast:.2f}x faster")
     start = time.perf_counter()
     with TrainingProgress("cfam", 1, trainer.batches_per_epoch(), quiet=True) as bar:
         trainer.run_epoch(bar)

@@ -292,6 +292,31 @@ def test_the_shared_tower_step_equals_the_naive_step(nominal_drive: Path) -> Non
     assert all(p.requires_grad for p in fast.discriminator.parameters())
 
 
+def test_training_batches_are_plain_and_train_as_the_channels_last_view(
+    nominal_drive: Path,
+) -> None:
+    frames = load_frames([nominal_drive], (32, 32))
+    options = CfamTrainOptions(preset="small", batch_size=16, augment=False, quiet=True)
+    plain, viewed = CfamTrainer(frames, options), CfamTrainer(frames, options)
+    index = plain.train_index[:16]
+    u, x = plain._batch(index, train=True)
+    _, held_back = plain._batch(index, train=False)
+    assert x.is_contiguous()
+    # Held-back curves are scored on the decoded view, as analyze scores a log.
+    assert held_back.is_contiguous(memory_format=torch.channels_last)
+    assert not held_back.is_contiguous()
+    assert torch.equal(x, held_back)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        u, x = plain._batch(rng.choice(plain.train_index, 16), train=True)
+        as_view = x.contiguous(memory_format=torch.channels_last)
+        assert plain.train_step(u, x) == pytest.approx(viewed.train_step(u, as_view), rel=1e-4)
+    for model in ("discriminator", "generator"):
+        mine = getattr(plain, model).state_dict()
+        for name, expected in getattr(viewed, model).state_dict().items():
+            assert torch.allclose(mine[name], expected, rtol=1e-3, atol=1e-5), f"{model} {name}"
+
+
 def test_the_discriminator_scores_several_commands_per_image() -> None:
     config = CfamConfig.small()
     model = randomised(Discriminator(config), seed=5).eval()
