@@ -9,8 +9,9 @@ frames that ``analyze`` hands it. Then training steps (batch 64, D and G, contra
 on): the shared-tower step of ``CfamTrainer.train_step`` on the plain ``(B, 3, S, S)`` batch
 it trains on, the same step on a channels-last batch (how training ran before), and
 ``naive_train_step`` (one discriminator pass per command), interleaved over
-``--train-rounds`` rounds of 4 steps each, and the ratios; then the wall time of one epoch
-over ``--train-frames`` frames.
+``--train-rounds`` rounds of 4 steps each, and the ratios, after the time of the input's
+training-mode batch norm on each layout; then the wall time of one epoch over
+``--train-frames`` frames.
 """
 
 from __future__ import annotations
@@ -37,6 +38,20 @@ def frames_per_second(
     for _ in range(frames // batch):
         run(images)
     return (frames // batch) * batch / (time.perf_counter() - start)
+
+
+def batch_norm_ms(layout: torch.memory_format, rounds: int = 20) -> float:
+    """Milliseconds of one training-mode batch norm over the input's 3 channels (batch 64,
+    128x128) in ``layout``, the best of ``rounds`` after a warm-up."""
+    norm = torch.nn.BatchNorm2d(3).train()
+    images = torch.rand(64, 3, 128, 128).contiguous(memory_format=layout)
+    norm(images)
+    best = float("inf")
+    for _ in range(rounds):
+        start = time.perf_counter()
+        norm(images)
+        best = min(best, time.perf_counter() - start)
+    return best * 1e3
 
 
 def synthetic_frames(count: int) -> FrameSet:
@@ -80,6 +95,11 @@ def main() -> None:
             f"fast/naive {fast / naive:6.1f}x; fast on channels-last frames {viewed:8.1f} "
             f"frames/s ({viewed / fast:.2f}x)"
         )
+    plain, viewed = batch_norm_ms(torch.contiguous_format), batch_norm_ms(torch.channels_last)
+    print(
+        f"training-mode batch norm of the input (64x3x128x128): plain {plain:.2f} ms, "
+        f"channels-last {viewed:.2f} ms ({viewed / plain:.1f}x)"
+    )
     frames = synthetic_frames(args.train_frames + 64)
     frames.held_back[-64:] = True
     trainer = CfamTrainer(frames, CfamTrainOptions(epochs=1, quiet=True))

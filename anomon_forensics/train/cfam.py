@@ -137,10 +137,10 @@ class CfamTrainer(SingleStage):
     def _batch(self, index: np.ndarray, train: bool) -> tuple[Tensor, Tensor]:
         x = images_to_tensor(self.frames.images[index], self.device)
         if train:
-            # Decoded frames arrive as a channels-last view, which scoring runs fastest on;
-            # training-mode batch norm over the 3 input channels is about 7 times slower on
-            # it than on a plain (B, 3, S, S) layout: the step is 1.8x faster so
-            # (``bench/cfam.py``). Held-back curves keep the view, as ``analyze`` scores.
+            # Decoded frames arrive as a channels-last view; training-mode batch norm over
+            # the 3 input channels is about 8 times slower on it than on a plain
+            # (B, 3, S, S) layout, the step about 1.8x (``bench/cfam.py``). Held-back
+            # curves keep the view, so calibration scores frames as ``analyze`` does.
             x = x.contiguous()
         steering = self.frames.steering[index]
         if train and self.options.mirror:
