@@ -13,8 +13,9 @@
 
 Scoring a vehicle's drives takes minutes to an hour; calibrating and triggering on the
 scores takes seconds. This bench scores each drive once (cached under
-``bench/_data/replay/<vehicle>/``), then runs ``detection.calibrate_monitor`` on the
-calibration drives exactly as ``anomon-forensics calibrate`` does, and applies the triggers
+``bench/_data/replay/<vehicle>/`` by the model files' digests, so that a retrained model is
+scored again), then runs ``detection.calibrate_monitor`` on the calibration drives exactly
+as ``anomon-forensics calibrate`` does, and applies the triggers
 to the unseen drives exactly as ``evaluate`` does, printing per vehicle and channel:
 
 - the calibrated rule, its sensitivity (smallest constant score alarming within 1 s), the
@@ -106,6 +107,7 @@ from anomon_forensics.evaluation.labels import read_truth
 from anomon_forensics.evaluation.metrics import event_outcome, hit_rate, roc_auc
 from anomon_forensics.evaluation.run import ChannelScores
 from anomon_forensics.evaluation.table import GRACE_S
+from anomon_forensics.hashing import path_sha256
 from anomon_forensics.models.checkpoint import load_model
 from anomon_forensics.monitors import from_record
 from anomon_forensics.pipeline import analyze_drive
@@ -222,6 +224,21 @@ def load_cached(path: Path) -> Drive:
         )
 
 
+def model_digest(path: Path) -> str:
+    """Scores are kept under their model file's digest: a retrained model never meets a
+    former model's scores."""
+    return path_sha256(path)[:12]
+
+
+def evaluation_cache(vehicle: str, paths: dict[str, Path]) -> Path:
+    """Where the unseen drives' scores by the model files ``paths`` (by monitor) are kept: a
+    monitor scored alone reads a log at its own frame interval, so it is kept apart."""
+    names = sorted(paths)
+    kind = "evaluation" if len(names) > 1 else f"evaluation-{names[0]}-alone"
+    digests = "-".join(model_digest(paths[k]) for k in names)
+    return CACHE / vehicle.replace(":", "-") / f"{kind}-{digests}"
+
+
 def scored(
     vehicle: str,
     nominal_minutes: float,
@@ -239,18 +256,18 @@ def scored(
     records = {k: load_model(p, (k,)) for k, p in paths.items()}
     loaded = {k: from_record(r, "cpu", paths[k]) for k, r in records.items()}
     folder = CACHE / vehicle.replace(":", "-")
+    digests = {k: model_digest(p) for k, p in paths.items()}
     monitors = {k: {"record": r, "calibration": []} for k, r in records.items()}
     for name in records:
         for log in calibration:
-            cache = folder / "calibration" / name / f"{log.stem}.npz"
+            cache = folder / "calibration" / name / digests[name] / f"{log.stem}.npz"
             if not cache.is_file():
                 save_cached(cache, score_log(log, {name: loaded[name]}, (name,))[name])
             monitors[name]["calibration"].append(load_cached(cache))
     unseen: dict[str, list[Drive]] = {k: [] for k in records}
+    together = evaluation_cache(vehicle, paths)
     for log in evaluation if with_unseen else []:
-        # A monitor scored alone reads the log at its own frame interval: kept apart.
-        together = "evaluation" if len(records) > 1 else f"evaluation-{next(iter(records))}-alone"
-        caches = {k: folder / together / k / f"{log.stem}.npz" for k in records}
+        caches = {k: together / k / f"{log.stem}.npz" for k in records}
         if not all(c.is_file() for c in caches.values()):
             for name, drive in score_log(log, loaded, tuple(records)).items():
                 save_cached(caches[name], drive)

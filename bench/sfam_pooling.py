@@ -125,7 +125,11 @@ def main() -> None:
     import calibration_replay
 
     for vehicle in args.vehicles:
-        folder = calibration_replay.CACHE / vehicle / "evaluation-sfam-alone" / "sfam"
+        sets = calibration_replay.vehicle_sets(vehicle, 16.0, ("sfam",))
+        if sets is None:
+            print(f"{vehicle}: no trained SFAM; skipped")
+            continue
+        folder = calibration_replay.evaluation_cache(vehicle, sets[0]) / "sfam"
         drives = [calibration_replay.load_cached(p) for p in sorted(folder.glob("*.npz"))]
         if not drives:
             print(f"{vehicle}: no SFAM scores in {folder}; run calibration_replay.py first")
