@@ -4,6 +4,7 @@
                                        [--nominal-minutes 16] [--candidates]
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
                                        [--variant shared own-shape shape-cap-0.5
+                                                  shape-median deviation-high-references
                                                   sensor-high-references sensor-choice-within
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
@@ -38,7 +39,10 @@ the next seeds), each figure in turn, to see how much driving a target needs.
 ``--variant`` calibrates as ``calibrate`` does (``shared``, the default) or as one of the
 alternatives weighed against it, to see what each changes on every vehicle: ``own-shape``
 (each CUSUM candidate its own tail shape, the calibration before they shared one),
-``shape-cap-0.5`` (no tail shape over 0.5), ``sensor-high-references`` (the sensor channel's
+``shape-cap-0.5`` (no tail shape over 0.5), ``shape-median`` (the shared shape is the median
+of the fitted candidates' own shapes, not that of the one with the most episodes),
+``deviation-high-references`` (a deviation channel's CUSUM references only at the
+95th-99.5th percentiles), ``sensor-high-references`` (the sensor channel's
 CUSUM references only at the 95th-99.5th percentiles: sensor faults are large at once) and
 ``sensor-choice-within`` (the sensor channel's rule chosen among those a persistent score of
 ``calibrate.SENSOR_FAULT_SCORE`` sets off within a second, as a deviation channel's is among
@@ -687,6 +691,8 @@ VARIANTS = (
     "shared",
     "own-shape",
     "shape-cap-0.5",
+    "shape-median",
+    "deviation-high-references",
     "sensor-high-references",
     "sensor-choice-within",
     "sensor-detail-both-sides",
@@ -698,6 +704,13 @@ VARIANTS = (
     "held-out-switch",
     "tail-only",
 )
+
+
+def median_shape_source(candidates: list[Any]) -> Any:
+    """``shape-median``: the fitted CUSUM candidate whose own tail shape is the median of
+    theirs lends it to the others (instead of the one with the most episodes)."""
+    fitted = sorted((c for c in candidates if c.tail.fitted), key=lambda c: c.tail.shape)
+    return fitted[len(fitted) // 2] if len(fitted) >= 2 else None
 
 
 def held_out_switch(rate: float, low: float, high: float, alarms: int, hours: float) -> Any:
@@ -762,11 +775,14 @@ def use_variant(variant: str) -> None:
         sensor.SIDES = np.where(np.array(sensor.FEATURES) == "detail", 0.0, sensor.SIDES)
     elif variant == "shape-cap-0.5":
         tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 0.5)
-    elif variant.startswith("sensor-"):
+    elif variant == "shape-median":
+        alarm_rate._shape_source = median_shape_source  # type: ignore[assignment]
+    elif variant == "deviation-high-references" or variant.startswith("sensor-"):
         channel = alarm_rate.calibrate_channel
+        sensor_side = variant.startswith("sensor-")
 
-        def sensor_variant(*args: Any, **kwargs: Any) -> Any:
-            if kwargs.get("fault_score") is None:  # a deviation channel: as calibrate does
+        def one_side(*args: Any, **kwargs: Any) -> Any:
+            if (kwargs.get("fault_score") is not None) != sensor_side:  # as calibrate does
                 return channel(*args, **kwargs)
             if variant == "sensor-choice-within":
                 return channel(*args, **{**kwargs, "reach": kwargs["fault_score"]})
@@ -777,7 +793,7 @@ def use_variant(variant: str) -> None:
             finally:
                 alarm_rate.CUSUM_QUANTILES = kept
 
-        calibrate.calibrate_channel = sensor_variant  # type: ignore[assignment]
+        calibrate.calibrate_channel = one_side  # type: ignore[assignment]
 
 
 def main() -> None:
