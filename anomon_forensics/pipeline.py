@@ -28,6 +28,7 @@ import numpy as np
 
 from .analysis import Analysis, AnalyzeOptions
 from .ci_outputs import DriveResult
+from .detection.calibrate import unreachable_note
 from .detection.channels import DetectionOptions, check_rule_name, deviation_channel, sensor_channel
 from .detection.coverage import coverage_warnings, mark_incidents
 from .detection.incidents import find_incidents
@@ -190,6 +191,32 @@ def _damage_warnings(path: Path, plan: FramePlan) -> list[str]:
     return [f"{path}: {count} {what} and were skipped" for count, what in counts if count]
 
 
+#: The fault class each monitor's deviation is for, as the warning names it.
+DEVIATION_FAULTS = {"cfam": "controller", "sfam": "actuator"}
+
+
+def _blind_monitors(
+    monitors: Iterable[tuple[str, Path | None, Any, float | None]],
+    window: tuple[int, int] | None,
+    trigger: str | None,
+) -> list[str]:
+    """A line for each monitor whose calibrated deviation rule no fault can set off
+    (``detection.calibrate.unreachable_note``): a drive it passes was examined, but its
+    silence says nothing of the faults it is for. Not for a rule given on the command line."""
+    lines = []
+    for kind, path, monitor, threshold in monitors:
+        if monitor is None or threshold is not None or window is not None:
+            continue
+        note = unreachable_note(monitor.record, trigger)
+        if note is None:
+            continue
+        lines.append(
+            f"{path}: a drive without a {kind.upper()} alarm says nothing of "
+            f"{DEVIATION_FAULTS[kind]} faults: {note}"
+        )
+    return lines
+
+
 def describe_source(path: Path) -> dict[str, Any]:
     """What the report says of the log it analysed: format, size and digest."""
     size = (
@@ -294,6 +321,12 @@ def analyze_logs(
     check_rule_name(trigger)
     cfam = load_monitor(cfam_path, "cfam", device) if cfam_path is not None else None
     sfam = load_monitor(sfam_path, "sfam", device) if sfam_path is not None else None
+    for line in _blind_monitors(
+        (("cfam", cfam_path, cfam, cfam_threshold), ("sfam", sfam_path, sfam, sfam_threshold)),
+        window,
+        trigger,
+    ):
+        warn(f"warning: {line}")
     models = {
         name: {"path": str(path), "sha256": path_sha256(path)}
         for name, path in (("cfam", cfam_path), ("sfam", sfam_path))

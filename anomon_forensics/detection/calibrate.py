@@ -171,6 +171,24 @@ def stored_estimate(
     return FalseAlarmEstimate.from_dict(part[_rule_name(record, rule)]["false_alarms"])
 
 
+def unreachable_note(record: Mapping[str, Any], rule: str | None = None) -> str | None:
+    """Why no fault can set off a model's calibrated deviation rule (under ``rule``; its
+    default rule when None): where alarming within a second needs a persistent deviation
+    beyond what its candidate grid can show (``calibrate_channel``'s ``reach``), the
+    calibration's note; None where a fault can, or where the file does not tell."""
+    detection = record.get("detection")
+    if detection is None:
+        return None
+    part = detection["deviation"].get(_rule_name(record, rule))
+    if part is None or "sensitivity" not in part:
+        return None
+    reach = 1.0 if "command_scale" in detection else grid_span(record)
+    if not float(part["sensitivity"]) > reach:
+        return None
+    note = str(part["false_alarms"].get("note", ""))
+    return note or f"alarming within a second needs more than the {reach:.3g} it can reach"
+
+
 def stored_command_scale(record: Mapping[str, Any]) -> CommandScale | None:
     """The scale a model's deviation is calibrated on (None: steering units)."""
     part = record.get("detection", {}).get("command_scale")
