@@ -321,12 +321,6 @@ def analyze_logs(
     check_rule_name(trigger)
     cfam = load_monitor(cfam_path, "cfam", device) if cfam_path is not None else None
     sfam = load_monitor(sfam_path, "sfam", device) if sfam_path is not None else None
-    for line in _blind_monitors(
-        (("cfam", cfam_path, cfam, cfam_threshold), ("sfam", sfam_path, sfam, sfam_threshold)),
-        window,
-        trigger,
-    ):
-        warn(f"warning: {line}")
     models = {
         name: {"path": str(path), "sha256": path_sha256(path)}
         for name, path in (("cfam", cfam_path), ("sfam", sfam_path))
@@ -390,6 +384,13 @@ def analyze_logs(
     ]
     if len(logs) > 1:
         write_index(out, names, [result.as_record() for result in results])
+    # Said after the verdicts, where a reader of a PASS looks, and never before an error.
+    for line in _blind_monitors(
+        (("cfam", cfam_path, cfam, cfam_threshold), ("sfam", sfam_path, sfam, sfam_threshold)),
+        window,
+        trigger,
+    ):
+        warn(f"warning: {line}")
     return results
 
 
