@@ -101,7 +101,13 @@ import numpy as np
 import numpy.typing as npt
 
 from anomon_forensics.analysis import AnalyzeOptions
-from anomon_forensics.detection.calibrate import calibrate_monitor, grid_span, resolution_floor
+from anomon_forensics.detection.calibrate import (
+    SCALED_FLOOR,
+    calibrate_monitor,
+    command_scaled,
+    grid_span,
+    resolution_floor,
+)
 from anomon_forensics.detection.channels import SensorChannel, SensorPart
 from anomon_forensics.detection.command_scale import SCALED_MONITORS, CommandScale
 from anomon_forensics.detection.coverage import beyond_range
@@ -664,10 +670,14 @@ def print_candidates(
     if found is None:
         return
     for name, part in found[0].items():
-        scores = [d.deviation for d in part["calibration"]]
-        interval = int(np.median([d.interval_ns for d in part["calibration"]]))
+        drives = part["calibration"]
+        scores = [d.deviation for d in drives]
+        interval = int(np.median([d.interval_ns for d in drives]))
         per_hour = 0.25  # a deviation channel's share of 1 per hour, as calibrate gives it
         floor = resolution_floor(part["record"])
+        if name in scaled_monitors:  # on the nominal commands' scale, as calibrate has it
+            commands = [(d.recorded, curve_minimum(d.curves, d.grid)) for d in drives]
+            scores, floor = command_scaled(scores, commands, floor), SCALED_FLOOR
         candidates = alarm_rate._fit(scores, "cusum", per_hour, floor, interval, 10)
         for c in candidates:
             tail = c.tail

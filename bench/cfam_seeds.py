@@ -47,13 +47,10 @@ def trained(vehicle: str, seed: int) -> tuple[str, float | None]:
     """The replay's name of the variant's CFAM of ``seed`` (trained here where missing) and
     the minutes its training took (None: trained by an earlier run, time unknown)."""
     folder = generalisation.DATA / vehicle
-    if seed == 0:
-        seconds = json.loads((folder / "models" / "train_seconds.json").read_text())
-        return vehicle, seconds.get("cfam", 0.0) / 60.0
-    kept = folder / f"cfam_seed{seed}"
+    kept = folder / ("models" if seed == 0 else f"cfam_seed{seed}")
     model = kept / "cfam.pt"
     timing = kept / "train_seconds.json"
-    if not model.is_file():
+    if seed != 0 and not model.is_file():
         sets = generalisation.drives(folder, vehicle, NOMINAL_MINUTES[vehicle], 2)
         kept.mkdir(parents=True, exist_ok=True)
         started = time.perf_counter()
@@ -63,7 +60,8 @@ def trained(vehicle: str, seed: int) -> tuple[str, float | None]:
         timing.write_text(json.dumps({"cfam": time.perf_counter() - started}))
     seconds = json.loads(timing.read_text()) if timing.is_file() else {}
     minutes = seconds.get("cfam")
-    return f"{vehicle}:{kept.name}", None if minutes is None else minutes / 60.0
+    name = vehicle if seed == 0 else f"{vehicle}:{kept.name}"
+    return name, None if minutes is None else minutes / 60.0
 
 
 def seed_row(vehicle: str, seed: int) -> dict[str, Any] | None:

@@ -38,6 +38,8 @@ SENSOR_FAULT_SCORE = 10.0
 #: No CUSUM reference or threshold of a deviation on a command scale is set under this share
 #: of nominal commands.
 SCALED_FLOOR = 0.005
+#: A deviation on a command scale is a share of the nominal commands: never more than this.
+SCALED_REACH = 1.0
 #: Each drive's recorded commands and its curves' minima, ``(F,)`` each.
 Commands = Sequence[tuple[FloatArray, FloatArray]]
 
@@ -83,13 +85,9 @@ def calibrate_monitor(
         "rule": DEFAULT_RULE,
     }
     if commands is not None:
-        recorded, best = [c[0] for c in commands], [c[1] for c in commands]
-        section["command_scale"] = fit_scale(recorded, floor).as_dict()
-        scaled = cross_fitted_deviations(recorded, best, floor)
-        deviations = [
-            np.where(np.isfinite(d), s, np.nan) for d, s in zip(deviations, scaled, strict=True)
-        ]
-        floor, reach = SCALED_FLOOR, 1.0
+        section["command_scale"] = fit_scale([c[0] for c in commands], floor).as_dict()
+        deviations = command_scaled(deviations, commands, floor)
+        floor, reach = SCALED_FLOOR, SCALED_REACH
     section["deviation"] = {
         rule: calibrate_channel(
             deviations,
@@ -122,6 +120,17 @@ def calibrate_monitor(
             },
         }
     return section
+
+
+def command_scaled(
+    deviations: Sequence[FloatArray], commands: Commands, floor: float
+) -> list[FloatArray]:
+    """Each drive's ``(F,)`` deviation on the scale of the other drives' commands
+    (``command_scale.cross_fitted_deviations``; ``floor``: one grid step), NaN where the
+    deviation is: the score each calibration drive is calibrated on."""
+    recorded, best = [c[0] for c in commands], [c[1] for c in commands]
+    scaled = cross_fitted_deviations(recorded, best, floor)
+    return [np.where(np.isfinite(d), s, np.nan) for d, s in zip(deviations, scaled, strict=True)]
 
 
 def legacy_fields(section: Mapping[str, Any]) -> dict[str, Any]:
@@ -182,7 +191,7 @@ def unreachable_note(record: Mapping[str, Any], rule: str | None = None) -> str 
     part = detection["deviation"].get(_rule_name(record, rule))
     if part is None or "sensitivity" not in part:
         return None
-    reach = 1.0 if "command_scale" in detection else grid_span(record)
+    reach = SCALED_REACH if "command_scale" in detection else grid_span(record)
     if not float(part["sensitivity"]) > reach:
         return None
     note = str(part["false_alarms"].get("note", ""))
