@@ -16,6 +16,7 @@ from anomon_forensics.detection.sensor import (
     fit_norm,
 )
 from anomon_forensics.detection.tail import (
+    SHAPE_RANGE,
     fit_gpd,
     fit_tail,
     gpd_log_likelihood,
@@ -239,10 +240,12 @@ def test_drives_left_out_that_alarm_raise_the_expected_rate() -> None:
     estimate = result.estimate
     assert estimate.leave_one_out_alarms is not None
     assert estimate.leave_one_out_alarms >= 1
-    assert estimate.tail_per_hour == pytest.approx(0.25, rel=1e-6)
+    tail_rate = estimate.tail_per_hour  # at most the target: no level under the burst
+    assert tail_rate is not None
+    assert 0 < tail_rate <= 0.25 * (1 + 1e-6)
     held_out_rate = estimate.leave_one_out_per_hour
     assert held_out_rate is not None
-    assert 0.25 * 1.5 < estimate.per_hour < held_out_rate
+    assert tail_rate < estimate.per_hour < held_out_rate
     assert estimate.low <= estimate.per_hour <= estimate.high
     assert "updated by the" in estimate.sentence()
     # An hour of nominal driving for 2 per hour: the drives left out agree with the tail.
@@ -267,7 +270,8 @@ def test_calibrated_rate_holds_on_unseen_nominal_driving(rule: str) -> None:
     unseen = [nominal(rng, 72_000) for _ in range(4)]  # four hours
     measured = sum(alarm_onsets(result.rule.fires(d)) for d in unseen) / 4
     estimate = result.estimate
-    assert estimate.tail_per_hour == pytest.approx(2.0, rel=0.05)  # the level is the target's
+    tail_rate = estimate.tail_per_hour
+    assert tail_rate == pytest.approx(2.0, rel=0.05)  # the level is the target's
     # The drives left out update the tail's figure towards what they raised.
     held_out = estimate.leave_one_out_per_hour
     assert held_out is not None
@@ -525,3 +529,34 @@ def test_a_rule_no_persistent_score_sets_off_in_time_is_noted_in_words(
     result = calibrate_channel(drives, INTERVAL_NS, 0.25, fault_score=10.0)
     assert "needs more than any persistent score, such as the 10 " in result.estimate.note
     assert "inf" not in result.estimate.note
+
+
+def test_a_tail_heavier_than_the_cap_is_extrapolated_at_the_cap() -> None:
+    """A few long episodes fit a shape of 1 or more, and a level extrapolated at it lies far
+    beyond anything a fault reaches; the tail is extrapolated at the cap instead."""
+    rng = np.random.default_rng(11)
+    peaks = rng.uniform(size=400) ** -1.2 - 1.0  # a GPD of shape 1.2
+    unbounded = fit_gpd(np.sort(peaks)[-80:] - np.sort(peaks)[-81])
+    assert unbounded[0] == pytest.approx(SHAPE_RANGE[1])  # the fit itself stops at the cap
+    tail = fit_tail(peaks, 200.0)  # over 200 hours the level lies among the peaks seen
+    assert tail.shape == pytest.approx(SHAPE_RANGE[1]) == pytest.approx(0.5)
+    assert tail.rate(tail.level_for(0.25)) == pytest.approx(0.25, rel=1e-6)
+
+
+def test_no_level_lies_under_a_peak_the_driving_exceeds_too_often() -> None:
+    """A shape lent by another candidate can put the level for a rare rate under peaks that
+    the calibration's own minutes hold: those minutes would contradict the target."""
+    rng = np.random.default_rng(12)
+    peaks = rng.uniform(size=60) ** -0.5 - 1.0  # heavy: a lent exponential shape is too light
+    hours = 8 / 60
+    light = fit_tail(peaks, hours).with_shape(0.0)
+    extrapolated = light.base + light.scale * np.log(light.exceedances / hours / 0.25)
+    assert extrapolated < peaks.max()  # the lent shape alone would alarm on this driving
+    level = light.level_for(0.25)  # 0.25 per hour allows none of 8 minutes' peaks
+    assert level > peaks.max()
+    assert level == pytest.approx(peaks.max())
+    assert int(np.count_nonzero(peaks >= level)) == 0
+    # Over 8 hours 0.25 per hour is twice in the driving seen: the tail interpolates.
+    many = fit_tail(peaks, 8.0).with_shape(0.0)
+    inside = many.base + many.scale * np.log(many.exceedances / 8.0 / 0.25)
+    assert many.level_for(0.25) == pytest.approx(inside)

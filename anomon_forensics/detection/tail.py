@@ -14,6 +14,20 @@ one by chance: its end point then lies just above the highest peak seen, and a l
 is promised to be nearly never exceeded. Where the fit's shape comes out negative, the
 exponential tail (shape 0) fitted to the same exceedances is used instead: it keeps the rate
 falling with the level at the pace the exceedances show, without an end.
+
+Nor is a tail extrapolated as heavier than :data:`SHAPE_RANGE` allows (0.5). The dozen largest
+peaks of a few minutes often fit a shape of 1 or more: a CUSUM gathers long bends into single
+episodes, and an episode the length of a bend looks like an extreme of a heavy tail. Extrapolated
+thirty-fold at such a shape, every level lay beyond what a fault could reach, and more driving
+made it worse (``bench/results.md``, "A lighter tail and no level under a peak seen"). On the
+folds of two vehicles' calibration driving, a shape of 0.5 predicted the peaks the other minutes
+gave over one and two times the highest fitted (``python bench/tail_shape.py``); SFAM's and the
+sensor channel's tails came out lighter still, and keep their own.
+
+A rate rarer than once in the calibration's minutes is never given a level under the highest
+peak they hold (:meth:`TailFit.level_for`): one peak over it in 8 minutes is a 1-in-30 chance at
+0.25 an hour, so such a level contradicts the driving it was fitted on. A shape lent by another
+candidate (``alarm_rate``'s shared shape), or the cap, could put it there.
 """
 
 from __future__ import annotations
@@ -31,8 +45,9 @@ FloatArray = npt.NDArray[np.float64]
 MIN_EXCEEDANCES = 10
 #: Share of the episode peaks taken as exceedances (at least MIN_EXCEEDANCES, at most 200).
 EXCEEDANCE_SHARE = 0.2
-#: The shape is kept inside this range: beyond it one extreme peak decides the whole fit.
-SHAPE_RANGE = (-0.5, 1.0)
+#: The shape is kept inside this range: below it one extreme peak decides the whole fit, above
+#: it a few long episodes do (the module docstring).
+SHAPE_RANGE = (-0.5, 0.5)
 
 
 def gpd_log_likelihood(excess: FloatArray, shape: float, scale: float) -> float:
@@ -168,8 +183,18 @@ class TailFit:
             return float(ordered[min(allowed, ordered.size - 1)])
         ratio = base_rate / per_hour
         if abs(self.shape) < 1e-9:
-            return self.base + self.scale * math.log(ratio)
-        return self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
+            level = self.base + self.scale * math.log(ratio)
+        else:
+            level = self.base + self.scale / self.shape * (ratio**self.shape - 1.0)
+        return max(level, self.above_seen(per_hour))
+
+    def above_seen(self, per_hour: float) -> float:
+        """Just above the highest peak where ``per_hour`` is rarer than once in these hours: a
+        rate the driving seen would not show is never set under a peak it did show (0 where
+        the rate is within the driving, and the tail interpolates)."""
+        if per_hour * self.hours >= 1.0 or self.peaks.size == 0:
+            return 0.0
+        return float(np.nextafter(self.peaks.max(), math.inf))
 
 
 def fit_tail(peaks: FloatArray, hours: float) -> TailFit:
