@@ -3,7 +3,8 @@
     python bench/calibration_replay.py [--vehicles shipped compact shuttle sedan van]
                                        [--nominal-minutes 16] [--candidates]
                                        [--exponential-tail] [--calibration-minutes 8 16 32]
-                                       [--variant shared own-shape shape-cap-0.5
+                                       [--variant shared own-shape shape-cap-1
+                                                  no-seen-guard before-tail-limits
                                                   shape-median deviation-high-references
                                                   sensor-high-references sensor-choice-within
                                                   sensor-detail-both-sides steering-units
@@ -39,7 +40,10 @@ the next seeds), each figure in turn, to see how much driving a target needs.
 ``--variant`` calibrates as ``calibrate`` does (``shared``, the default) or as one of the
 alternatives weighed against it, to see what each changes on every vehicle: ``own-shape``
 (each CUSUM candidate its own tail shape, the calibration before they shared one),
-``shape-cap-0.5`` (no tail shape over 0.5), ``shape-median`` (the shared shape is the median
+``shape-cap-1`` (tails extrapolated up to a shape of 1 instead of 0.5), ``no-seen-guard``
+(a level may lie under a peak the calibration drives exceed more often than the target
+lets), ``before-tail-limits`` (both: the calibration before ``tail.py`` had either limit),
+``shape-median`` (the shared shape is the median
 of the fitted candidates' own shapes, not that of the one with the most episodes),
 ``deviation-high-references`` (a deviation channel's CUSUM references only at the
 95th-99.5th percentiles), ``sensor-high-references`` (the sensor channel's
@@ -700,7 +704,6 @@ def print_candidates(
 VARIANTS = (
     "shared",
     "own-shape",
-    "shape-cap-0.5",
     "shape-median",
     "deviation-high-references",
     "sensor-high-references",
@@ -713,6 +716,9 @@ VARIANTS = (
     "scale-blur-2",
     "held-out-switch",
     "tail-only",
+    "shape-cap-1",
+    "no-seen-guard",
+    "before-tail-limits",
 )
 
 
@@ -765,6 +771,10 @@ def use_variant(variant: str) -> None:
     scaled_monitors = {"steering-units": (), "sfam-scaled": ("cfam", "sfam")}.get(
         variant, SCALED_MONITORS
     )
+    if variant in ("shape-cap-1", "before-tail-limits"):  # tails extrapolated up to shape 1
+        tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 1.0)
+    if variant in ("no-seen-guard", "before-tail-limits"):  # levels under peaks seen allowed
+        tail.TailFit.above_seen = lambda self, per_hour: 0.0  # type: ignore[method-assign]
     if variant.startswith("scale-"):  # the commands' distribution blurred by another width
         factor = {"scale-unblurred": 1e-6, "scale-blur-0.5": 0.5, "scale-blur-2": 2.0}[variant]
         fit = command_scale.fit_scale
@@ -783,8 +793,6 @@ def use_variant(variant: str) -> None:
         alarm_rate._shared_shape = lambda candidates, per_hour: candidates  # type: ignore[assignment]
     elif variant == "sensor-detail-both-sides":  # less image detail than nominal counts too
         sensor.SIDES = np.where(np.array(sensor.FEATURES) == "detail", 0.0, sensor.SIDES)
-    elif variant == "shape-cap-0.5":
-        tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 0.5)
     elif variant == "shape-median":
         alarm_rate._shape_source = median_shape_source  # type: ignore[assignment]
     elif variant == "deviation-high-references" or variant.startswith("sensor-"):

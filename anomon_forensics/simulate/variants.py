@@ -4,7 +4,8 @@ A variant changes what a monitor has to learn anew on another vehicle: where the
 and how it looks (height, pitch, field of view), the image size and frame rate, the units and
 range of the recorded steering, the road's colours and the light, the vehicle's geometry and
 steering speed, and the controller's gains. ``sedan`` is the simulator's own default.
-``truck`` was added after every detection setting had been chosen, and is never tuned on.
+``truck`` was added after every detection setting had been chosen; only the tail's limits in
+``detection/tail.py`` were changed since because of what it showed.
 """
 
 from __future__ import annotations
