@@ -17,12 +17,12 @@ falling with the level at the pace the exceedances show, without an end.
 
 Nor is a tail extrapolated as heavier than :data:`SHAPE_RANGE` allows (0.5). The dozen largest
 peaks of a few minutes often fit a shape of 1 or more: a CUSUM gathers long bends into single
-episodes, and an episode the length of a bend looks like an extreme of a heavy tail. Extrapolated
-thirty-fold at such a shape, every level lay beyond what a fault could reach, and more driving
-made it worse (``bench/results.md``, "A lighter tail and no level under a peak seen"). On the
-folds of two vehicles' calibration driving, a shape of 0.5 predicted the peaks the other minutes
-gave over one and two times the highest fitted (``python bench/tail_shape.py``); SFAM's and the
-sensor channel's tails came out lighter still, and keep their own.
+episodes, and an episode the length of a bend looks like an extreme of a heavy tail.
+Extrapolated to a quarter of an alarm an hour at such a shape, every level lay beyond what a
+fault could reach, and more driving made it worse (``bench/results.md``, "A lighter tail and no
+level under a peak seen"). On the folds of two vehicles' calibration driving, a shape of 0.5
+predicted how many peaks of the other minutes passed one and two times the highest fitted
+(``python bench/tail_shape.py``); SFAM's deviation came out lighter, and keeps its own.
 
 A rate rarer than once in the calibration's minutes is never given a level under the highest
 peak they hold (:meth:`TailFit.level_for`): one peak over it in 8 minutes is a 1-in-30 chance at
@@ -45,8 +45,8 @@ FloatArray = npt.NDArray[np.float64]
 MIN_EXCEEDANCES = 10
 #: Share of the episode peaks taken as exceedances (at least MIN_EXCEEDANCES, at most 200).
 EXCEEDANCE_SHARE = 0.2
-#: The shape is kept inside this range: below it one extreme peak decides the whole fit, above
-#: it a few long episodes do (the module docstring).
+#: The shape is kept inside this range: outside it one extreme peak, or a few long episodes,
+#: decide the whole fit (the module docstring).
 SHAPE_RANGE = (-0.5, 0.5)
 
 
