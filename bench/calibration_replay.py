@@ -41,8 +41,9 @@ the next seeds), each figure in turn, to see how much driving a target needs.
 alternatives weighed against it, to see what each changes on every vehicle: ``own-shape``
 (each CUSUM candidate its own tail shape, the calibration before they shared one),
 ``shape-cap-1`` (tails extrapolated up to a shape of 1 instead of 0.5), ``no-seen-guard``
-(a level may lie under a peak the calibration drives exceed more often than the target
-lets), ``before-tail-limits`` (both: the calibration before ``tail.py`` had either limit),
+(a rate rarer than once in the calibration's minutes may get a level under the highest peak
+they hold), ``before-tail-limits`` (both: the calibration before ``tail.py`` had either
+limit),
 ``shape-median`` (the shared shape is the median
 of the fitted candidates' own shapes, not that of the one with the most episodes),
 ``deviation-high-references`` (a deviation channel's CUSUM references only at the
