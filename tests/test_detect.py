@@ -270,8 +270,7 @@ def test_calibrated_rate_holds_on_unseen_nominal_driving(rule: str) -> None:
     unseen = [nominal(rng, 72_000) for _ in range(4)]  # four hours
     measured = sum(alarm_onsets(result.rule.fires(d)) for d in unseen) / 4
     estimate = result.estimate
-    tail_rate = estimate.tail_per_hour
-    assert tail_rate == pytest.approx(2.0, rel=0.05)  # the level is the target's
+    assert estimate.tail_per_hour == pytest.approx(2.0, rel=0.05)  # the level is the target's
     # The drives left out update the tail's figure towards what they raised.
     held_out = estimate.leave_one_out_per_hour
     assert held_out is not None
