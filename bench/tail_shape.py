@@ -101,20 +101,13 @@ def channel_scores(
     if name in SCALED_MONITORS:
         commands = [(d.recorded, curve_minimum(d.curves, d.grid)) for d in fit]
         deviation_fit = command_scaled(deviation_fit, commands, floor)
-        scale = fit_scale([c[0] for c in commands], floor)
-        deviation_held = [
-            np.where(
-                np.isfinite(d.deviation),
-                scale.deviation(d.recorded, curve_minimum(d.curves, d.grid)),
-                np.nan,
-            )
-            for d in held
-        ]
+        detection = {"command_scale": fit_scale([c[0] for c in commands], floor).as_dict()}
+        deviation_held = [replay.scored_deviation(d, detection) for d in held]
         floor = SCALED_FLOOR
     curves, details = [d.curves for d in fit], [d.detail for d in fit]
     norm = fit_norm(curves, details)
     return {
-        f"{name}": (deviation_fit, deviation_held, interval, floor),
+        name: (deviation_fit, deviation_held, interval, floor),
         f"{name}-sensor": (
             cross_fitted_scores(curves, details),
             [norm.score(d.curves, d.lag, d.detail) for d in held],
@@ -124,32 +117,34 @@ def channel_scores(
     }
 
 
-def fitted_tails(
-    peaks: list[FloatArray], hours: float, shapes: tuple[float, float]
-) -> list[TailFit]:
-    """Each candidate's tail fitted with its shape kept within ``shapes``."""
+def candidates_within(
+    scores: list[FloatArray], interval: int, floor: float, shapes: tuple[float, float]
+) -> list[Any]:
+    """``calibrate``'s CUSUM candidates of ``scores`` (one per reference, the shared shape
+    lent), their tails fitted with shapes kept within ``shapes``."""
     kept = tail.SHAPE_RANGE
     tail.SHAPE_RANGE = shapes
     try:
-        return [fit_tail(p, hours) for p in peaks]
+        return alarm_rate._fit(scores, "cusum", 0.25, floor, interval, 10)
     finally:
         tail.SHAPE_RANGE = kept
 
 
-def shaped(peaks: list[FloatArray], hours: float, policy: str) -> list[TailFit]:
-    """The candidates' tails of episode ``peaks`` with their shape chosen by ``policy``."""
-    tails = fitted_tails(
-        peaks, hours, tail.SHAPE_RANGE if policy.endswith("up to 0.5") else WIDE_RANGE
-    )
-    fitted = [t for t in tails if t.fitted]
-    if policy.startswith("own") or not fitted:
-        return tails
-    if policy.startswith("shared"):  # as alarm_rate shares it: the most episodes lend theirs
-        source = max(enumerate(tails), key=lambda it: (it[1].peaks.size * it[1].fitted, -it[0]))
-        shape = source[1].shape if len(fitted) >= 2 else None
-        return tails if shape is None else [t.with_shape(shape) for t in tails]
-    shape = float(policy.split()[1])
-    return [t.with_shape(shape) for t in tails]
+def shaped(wide: Any, capped: Any, hours: float, policy: str) -> TailFit:
+    """One reference's tail with its shape chosen by ``policy``, from its candidate fitted
+    up to a shape of 1 (``wide``) and as ``calibrate`` fits it now (``capped``)."""
+    if policy == "own, up to 1":
+        kept = tail.SHAPE_RANGE
+        tail.SHAPE_RANGE = WIDE_RANGE
+        try:
+            return fit_tail(wide.tail.peaks, hours)
+        finally:
+            tail.SHAPE_RANGE = kept
+    if policy == "shared, up to 1":
+        return wide.tail
+    if policy == "shared, up to 0.5":
+        return capped.tail
+    return wide.tail.with_shape(float(policy.split()[1]))
 
 
 def tally(
@@ -160,20 +155,17 @@ def tally(
     multiples: list[float],
     tallies: dict[str, Tally],
 ) -> None:
-    pooled = np.concatenate([s[np.isfinite(s)] for s in fit_scores])
     fit_hours = sum(alarm_rate._hours(s, interval) for s in fit_scores)
     held_hours = sum(alarm_rate._hours(s, interval) for s in held_scores)
-    references = [
-        max(floor, float(np.quantile(pooled, q)), 1e-12) for q in alarm_rate.CUSUM_QUANTILES
-    ]
-    fit_peaks = [
-        alarm_rate.episode_peaks([cusum(s, r) for s in fit_scores], 0.0) for r in references
-    ]
-    held_peaks = [
-        alarm_rate.episode_peaks([cusum(s, r) for s in held_scores], 0.0) for r in references
+    wide = candidates_within(fit_scores, interval, floor, WIDE_RANGE)
+    capped = candidates_within(fit_scores, interval, floor, tail.SHAPE_RANGE)
+    held_peaks = [  # the references are the same quantiles whatever the shape
+        alarm_rate.episode_peaks([cusum(s, c.rule.reference) for s in held_scores], 0.0)
+        for c in wide
     ]
     for policy in POLICIES:
-        for fit, peaks in zip(shaped(fit_peaks, fit_hours, policy), held_peaks, strict=True):
+        for w, c, peaks in zip(wide, capped, held_peaks, strict=True):
+            fit = shaped(w, c, fit_hours, policy)
             if not fit.fitted:
                 continue
             top = float(fit.peaks.max())
