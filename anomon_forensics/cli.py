@@ -215,6 +215,7 @@ def simulate_command(
                 "nominal",
                 "late-right",
                 "early-left",
+                "stale-command",
                 "actuator-stuck",
                 "actuator-bias",
                 "low-friction",

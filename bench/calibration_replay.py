@@ -9,7 +9,8 @@
                                                   sensor-high-references sensor-choice-within
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
-                                                  scale-blur-2 held-out-switch tail-only]
+                                                  scale-blur-2 held-out-switch tail-only
+                                                  hold-0.5]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
@@ -43,7 +44,10 @@ alternatives weighed against it, to see what each changes on every vehicle: ``ow
 ``shape-cap-1`` (tails extrapolated up to a shape of 1 instead of 0.5), ``no-seen-guard``
 (a rate rarer than once in the calibration's minutes may get a level under the highest peak
 they hold), ``before-tail-limits`` (both: the calibration before ``tail.py`` had either
-limit),
+limit), ``hold-0.5`` (CFAM's deviation, where the command lies farther out in the nominal
+commands than the curve's minimum, measured against the nearest minimum of the last half
+second: the bend's exit, where CFAM's minimum falls back toward straight ahead while the
+controller still turns),
 ``shape-median`` (the shared shape is the median
 of the fitted candidates' own shapes, not that of the one with the most episodes),
 ``deviation-high-references`` (a deviation channel's CUSUM references only at the
@@ -300,6 +304,7 @@ def _outcomes(
     grace = int(GRACE_S * 1e9)
     hits, latencies, windows = 0, [], 0
     missed: dict[str, int] = {}
+    by_kind: dict[str, list[float]] = {}  # each fault kind's latencies
     for drive, scores in zip(drives, channels, strict=True):
         for fault in drive.faults:
             if fault.get("fault_class") != fault_class:
@@ -315,6 +320,7 @@ def _outcomes(
             if outcome.detected:
                 hits += 1
                 latencies.append(outcome.latency_s)
+                by_kind.setdefault(str(fault.get("kind", "?")), []).append(outcome.latency_s)
             else:
                 kind = str(fault.get("kind", "?"))
                 missed[kind] = missed.get(kind, 0) + 1
@@ -344,6 +350,7 @@ def _outcomes(
         "detected": f"{hits}/{windows}",
         "missed": missed,
         "median_latency_s": float(np.median(latencies)) if latencies else None,
+        "latencies_by_kind": by_kind,
         "false_alarms": alarms,
         "per_hour": alarms / hours if hours else None,
         "nominal_hours": hours,
@@ -380,13 +387,43 @@ def replay(
     return calibrated_rows(vehicle, monitors, unseen, per_hour)
 
 
+#: ``hold-0.5``: how long CFAM's earlier curve minima count (s), and the frame interval of
+#: the vehicle being replayed (each vehicle's drives share one).
+HOLD_S = 0.0
+HOLD_INTERVAL_NS = 50_000_000
+
+
+def held_gaps(recorded: npt.NDArray[np.float64], best: npt.NDArray[np.float64]) -> Any:
+    """``(F,)`` ``|recorded - best|`` of command shares ``(F,)``; where the recorded share lies
+    farther from the median (0.5) than the minimum's, the smallest gap to any minimum of the
+    last :data:`HOLD_S` seconds (``hold-0.5``). NaN where either share is."""
+    gaps = np.abs(recorded - best)
+    window = round(HOLD_S * 1e9 / HOLD_INTERVAL_NS)
+    outward = np.abs(recorded - 0.5) > np.abs(best - 0.5)
+    for lag in range(1, min(window, best.size - 1) + 1):
+        earlier = np.abs(recorded[lag:] - best[:-lag])
+        held = outward[lag:] & np.isfinite(earlier)
+        gaps[lag:] = np.where(held, np.minimum(gaps[lag:], earlier), gaps[lag:])
+    return gaps
+
+
+def held_deviation(self: Any, recorded: Any, best: Any) -> Any:
+    """``CommandScale.deviation`` measured against the minima of the last ``HOLD_S`` s."""
+    return held_gaps(self.share_below(recorded), self.share_below(best))
+
+
 def scored_deviation(drive: Drive, detection: dict[str, Any]) -> npt.NDArray[np.float64]:
     """``(F,)`` the deviation a channel of ``detection`` triggers on, as ``analyze`` has it:
     on the command scale where the section has one."""
     if "command_scale" not in detection:
         return drive.deviation
     scale = CommandScale.from_dict(detection["command_scale"])
-    value = scale.deviation(drive.recorded, curve_minimum(drive.curves, drive.grid))
+    best = curve_minimum(drive.curves, drive.grid)
+    value = (
+        held_deviation(scale, drive.recorded, best)
+        if HOLD_S > 0
+        else scale.deviation(drive.recorded, best)
+    )
     return np.where(np.isfinite(drive.deviation), value, np.nan)
 
 
@@ -400,11 +437,13 @@ def calibrated_rows(
     triggers to the ``unseen`` drives as ``evaluate`` does: one row per channel."""
     from anomon_forensics.detection.sensor import SensorNorm
 
+    global HOLD_INTERVAL_NS
     rows = []
     sensor_parts: list[list[SensorPart]] = []  # per monitor, per unseen drive
     sensor_predicted = 0.0
     for name, part in monitors.items():
         record, drives = part["record"], part["calibration"]
+        HOLD_INTERVAL_NS = int(np.median([d.interval_ns for d in drives]))
         scaled = name in scaled_monitors
         detection = calibrate_monitor(
             [d.deviation for d in drives],
@@ -720,6 +759,7 @@ VARIANTS = (
     "shape-cap-1",
     "no-seen-guard",
     "before-tail-limits",
+    "hold-0.5",
 )
 
 
@@ -772,6 +812,10 @@ def use_variant(variant: str) -> None:
     scaled_monitors = {"steering-units": (), "sfam-scaled": ("cfam", "sfam")}.get(
         variant, SCALED_MONITORS
     )
+    global HOLD_S
+    HOLD_S = 0.5 if variant == "hold-0.5" else 0.0
+    if HOLD_S > 0:  # calibration measures its drives against the earlier minima too
+        command_scale.CommandScale.deviation = held_deviation  # type: ignore[method-assign]
     if variant in ("shape-cap-1", "before-tail-limits"):  # tails extrapolated up to shape 1
         tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 1.0)
     if variant in ("no-seen-guard", "before-tail-limits"):  # levels under peaks seen allowed

@@ -16,11 +16,12 @@ does (``calibration_replay.py``, CFAM scored alone), printing per seed:
   constant deviation alarming within 1 s), the predicted false alarms per hour of the
   channel and whether calibration called itself supported;
 - false alarms on the unseen nominal drives;
-- controller faults detected, their median latency, and each controller fault's frame
-  AUROC and hits at 1 % FPR;
+- controller faults detected, their median latency (and each kind's), and each controller
+  fault's frame AUROC and hits at 1 % FPR;
 
 and, after the last vehicle, each seed's and all seeds' controller recall and false alarms
-over every vehicle. ``--variant`` calibrates as ``calibrate`` does (``shared``) or as one of
+over every vehicle, and each kind's median latency over them all with how many alarmed within
+0.5 s. ``--variant`` calibrates as ``calibrate`` does (``shared``) or as one of
 ``calibration_replay.py``'s alternatives, each in turn. The unseen drives are only counted,
 never used to choose a setting.
 """
@@ -33,6 +34,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
@@ -81,13 +84,16 @@ def describe(row: dict[str, Any]) -> str:
         f"{kind} {auroc:.3f} ({hits:.2f})" for kind, (auroc, hits) in row["frame_auroc"].items()
     )
     latency = row["median_latency_s"]
+    kinds = ", ".join(
+        f"{kind} {np.median(seconds):.2f}" for kind, seconds in row["latencies_by_kind"].items()
+    )
     return (
         f"{row['vehicle']:8} seed {row['seed']}: trained in "
         + ("?" if minutes is None else f"{minutes:.1f}")
         + f" min; {row['rule']}, sens {row['sensitivity']:.3g}, predicted "
         f"{row['predicted_per_hour']:.2g}/h {'supported' if row['supported'] else 'UNSUPPORTED'}; "
         f"unseen false alarms {row['false_alarms']}; controller faults {row['detected']}"
-        + ("" if latency is None else f" at {latency:.2f} s")
+        + ("" if latency is None else f" at {latency:.2f} s ({kinds})")
         + "".join(f", missed {n} {kind}" for kind, n in row["missed"].items())
         + f"; frame AUROC (hits at 1 % FPR): {faults}"
     )
@@ -115,12 +121,15 @@ def measure(vehicles: list[str], seeds: list[int]) -> None:
     """Every seed's row on every vehicle, and the totals."""
     #: per seed: [faults detected, faults, false alarms, unseen hours]
     totals: dict[int, list[float]] = {}
+    latencies: dict[str, list[float]] = {}  # per fault kind, every seed and vehicle
     for vehicle in vehicles:
         for seed in seeds:
             row = seed_row(vehicle, seed)
             if row is None:
                 break
             print(describe(row), flush=True)
+            for kind, seconds in row["latencies_by_kind"].items():
+                latencies.setdefault(kind, []).extend(seconds)
             detected, windows = map(int, row["detected"].split("/"))
             total = totals.setdefault(seed, [0, 0, 0, 0.0])
             total[0] += detected
@@ -139,6 +148,12 @@ def measure(vehicles: list[str], seeds: list[int]) -> None:
             f"all seeds: controller faults {every[0]:.0f}/{every[1]:.0f}, false alarms "
             f"{every[2]:.0f} in {every[3]:.2f} h"
         )
+    every_kind = ", ".join(
+        f"{kind} {np.median(seconds):.2f} s ({sum(s <= 0.5 for s in seconds)}/{len(seconds)} "
+        "within 0.5 s)"
+        for kind, seconds in latencies.items()
+    )
+    print(f"median latency of the faults caught, by kind: {every_kind}")
 
 
 if __name__ == "__main__":

@@ -93,6 +93,23 @@ def test_early_left_turns_left_on_a_straight(drives: dict[str, Any]) -> None:
     np.testing.assert_array_equal(f["recorded"], f["executed"])
 
 
+def test_stale_command_keeps_a_bends_command_onto_the_straight(drives: dict[str, Any]) -> None:
+    _, truth = drives["stale-command"]
+    f, inside = frames_of(truth), window_of(truth)
+    onset = int(np.argmax(inside))
+    held = np.unique(f["recorded"][inside])
+    assert held.size == 1  # one command
+    assert abs(held[0]) > 0.05  # still turning
+    assert abs(held[0] - f["recorded"][onset - 1]) < 0.01  # the last one before the fault
+    assert abs(f["curvature"][onset]) > 0.005  # it starts in the bend
+    assert np.abs(f["curvature"][inside][-3:]).max() < 1e-3  # and ends on the straight
+    assert np.abs(f["lateral_offset_m"][:onset]).max() < 0.5
+    assert np.abs(f["lateral_offset_m"][onset : onset + 60]).max() > 0.9  # turned off the lane
+    np.testing.assert_array_equal(f["recorded"], f["executed"])  # a controller fault
+    assert truth["monitors"] == ["cfam"]
+    assert truth["fault_intervals"][0]["fault_class"] == "controller"
+
+
 @pytest.mark.parametrize("scenario", ["actuator-stuck", "actuator-bias", "low-friction"])
 def test_system_faults_differ_from_the_record_only_inside_the_window(
     drives: dict[str, Any], scenario: str

@@ -13,6 +13,7 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "nominal": ("none", ()),
     "late-right": ("controller", ("cfam",)),
     "early-left": ("controller", ("cfam",)),
+    "stale-command": ("controller", ("cfam",)),
     "actuator-stuck": ("system", ("sfam",)),
     "actuator-bias": ("system", ("sfam",)),
     "low-friction": ("system", ("sfam",)),
@@ -23,11 +24,15 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
 
 #: Where a fault placed on a bend's entry starts, relative to the bend (m).
 BEND_ENTRY_LEAD_M = -4.0
+#: How far before a bend's end a fault placed on its exit starts (m): the controller is
+#: still turning there, and the fault's window reaches into the road after the bend.
+BEND_EXIT_LEAD_M = 8.0
 
 #: Where on the road each fault is placed.
 PLACEMENT = {
     "late-right": "right",
     "early-left": "straight",
+    "stale-command": "bend-exit",
     "actuator-stuck": "bend-entry",
     "actuator-bias": "straight",
     "low-friction": "bend",
@@ -64,6 +69,9 @@ class Faults:
     bias: float = 0.3
     grip: float = 0.35
     stuck_at: float = 0.0
+    #: The command a ``stale-command`` fault keeps publishing: the controller's last one
+    #: before the fault (a controller that stopped updating its output).
+    held_command: float | None = None
 
     def update(self, t: float, s_m: float, wheel_command: float) -> None:
         """Open the window once the vehicle reaches the fault's place on the road."""
@@ -82,6 +90,10 @@ class Faults:
             return 0.0
         if self.scenario == "early-left":
             return self.early_left_command
+        if self.scenario == "stale-command":
+            if self.held_command is None:
+                self.held_command = good
+            return self.held_command
         return good
 
     def actuator(self, t: float, published: float) -> float:
@@ -115,8 +127,9 @@ def place_fault(
 ) -> float | None:
     """The arc length (m) where the fault starts, on a stretch of road where it matters.
 
-    Right bends for ``late-right``, straights for ``early-left``, any bend for the faults that
-    matter in turns. The fault starts a little into the stretch, after the first quarter of
+    Right bends for ``late-right``, straights for ``early-left``, a bend's last metres for
+    ``stale-command`` (a command frozen while turning), any bend for the faults that matter in
+    turns. The fault starts a little into the stretch, after the first quarter of
     the drive (or within ``between_s``), and leaves time to show the aftermath.
     """
     if scenario == "nominal":
@@ -130,7 +143,7 @@ def place_fault(
         kind_ok = (
             where == "any"
             or segment.kind == where
-            or (where in ("bend", "bend-entry") and segment.kind in ("left", "right"))
+            or (where in ("bend", "bend-entry", "bend-exit") and segment.kind in ("left", "right"))
         )
         if not kind_ok:
             continue
@@ -138,9 +151,13 @@ def place_fault(
         # wheel that sticks on a bend's entry sticks before the turn-in.
         lead = BEND_ENTRY_LEAD_M if where == "bend-entry" else 12.0
         need = duration_s * speed_m_s * (0.6 if where != "straight" else 1.0)
+        if where == "bend-exit":  # the window runs on past the bend's end
+            need = 12.0 + BEND_EXIT_LEAD_M
         if segment.end_m - segment.start_m - lead < need:
             continue
         start_m = segment.start_m + lead
+        if where == "bend-exit":
+            start_m = segment.end_m - BEND_EXIT_LEAD_M
         if earliest <= start_m <= latest:
             candidates.append(start_m)
     if not candidates:
@@ -151,7 +168,7 @@ def place_fault(
     return float(candidates[int(rng.integers(len(candidates)))])
 
 
-COMMAND_CHAIN = ("late-right", "early-left", "actuator-stuck", "actuator-bias")
+COMMAND_CHAIN = ("late-right", "early-left", "stale-command", "actuator-stuck", "actuator-bias")
 
 
 def parse_scenario(name: str) -> list[str]:
