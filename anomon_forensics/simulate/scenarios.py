@@ -69,8 +69,8 @@ class Faults:
     bias: float = 0.3
     grip: float = 0.35
     stuck_at: float = 0.0
-    #: The command a ``stale-command`` fault keeps publishing: the controller's last one
-    #: before the fault (a controller that stopped updating its output).
+    #: The command a ``stale-command`` fault keeps publishing: the one the controller computed
+    #: as the fault began (a controller that stopped updating its output then).
     held_command: float | None = None
 
     def update(self, t: float, s_m: float, wheel_command: float) -> None:
