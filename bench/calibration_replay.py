@@ -302,7 +302,7 @@ def _outcomes(
     """Recall and median latency on ``fault_class`` from each drive's channel trigger, and the
     false alarms (incidents) of the nominal drives, as ``evaluate`` counts them."""
     grace = int(GRACE_S * 1e9)
-    hits, latencies, windows = 0, [], 0
+    windows = 0
     missed: dict[str, int] = {}
     by_kind: dict[str, list[float]] = {}  # each fault kind's latencies
     for drive, scores in zip(drives, channels, strict=True):
@@ -317,13 +317,13 @@ def _outcomes(
                 int(fault["end_ns"]),
                 grace,
             )
+            kind = str(fault.get("kind", "?"))
             if outcome.detected:
-                hits += 1
-                latencies.append(outcome.latency_s)
-                by_kind.setdefault(str(fault.get("kind", "?")), []).append(outcome.latency_s)
+                by_kind.setdefault(kind, []).append(outcome.latency_s)
             else:
-                kind = str(fault.get("kind", "?"))
                 missed[kind] = missed.get(kind, 0) + 1
+    latencies = [seconds for caught in by_kind.values() for seconds in caught]
+    hits = len(latencies)
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
     alarms = sum(c.alarms for d, c in zip(drives, channels, strict=True) if not d.faults)
     # Frame AUROC and hits at 1 % FPR per fault of the class, as ``evaluate`` measures them.

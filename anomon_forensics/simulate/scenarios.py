@@ -151,13 +151,12 @@ def place_fault(
         # wheel that sticks on a bend's entry sticks before the turn-in.
         lead = BEND_ENTRY_LEAD_M if where == "bend-entry" else 12.0
         need = duration_s * speed_m_s * (0.6 if where != "straight" else 1.0)
-        if where == "bend-exit":  # the window runs on past the bend's end
+        start_m = segment.start_m + lead
+        if where == "bend-exit":  # well into a bend; the window runs on past its end
             need = 12.0 + BEND_EXIT_LEAD_M
+            start_m = segment.end_m - BEND_EXIT_LEAD_M
         if segment.end_m - segment.start_m - lead < need:
             continue
-        start_m = segment.start_m + lead
-        if where == "bend-exit":
-            start_m = segment.end_m - BEND_EXIT_LEAD_M
         if earliest <= start_m <= latest:
             candidates.append(start_m)
     if not candidates:
