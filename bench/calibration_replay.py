@@ -10,7 +10,7 @@
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
                                                   scale-blur-2 held-out-switch tail-only
-                                                  hold-0.5]
+                                                  hold-0.5 change-one-step]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
@@ -41,18 +41,18 @@ the next seeds), each figure in turn, to see how much driving a target needs.
 ``--variant`` calibrates as ``calibrate`` does (``shared``, the default) or as one of the
 alternatives weighed against it, to see what each changes on every vehicle: ``own-shape``
 (each CUSUM candidate its own tail shape, the calibration before they shared one),
-``shape-cap-1`` (tails extrapolated up to a shape of 1 instead of 0.5), ``no-seen-guard``
-(a rate rarer than once in the calibration's minutes may get a level under the highest peak
-they hold), ``before-tail-limits`` (both: the calibration before ``tail.py`` had either
-limit), ``hold-0.5`` (CFAM's deviation, where the command lies farther out in the nominal
-commands than the curve's minimum, measured against the nearest minimum of the last half
-second: the bend's exit, where CFAM's minimum falls back toward straight ahead while the
-controller still turns),
-``shape-median`` (the shared shape is the median
-of the fitted candidates' own shapes, not that of the one with the most episodes),
-``deviation-high-references`` (a deviation channel's CUSUM references only at the
-95th-99.5th percentiles), ``sensor-high-references`` (the sensor channel's
-CUSUM references only at the 95th-99.5th percentiles: sensor faults are large at once) and
+``shape-cap-1`` (tails extrapolated up to a shape of 1 instead of 0.5), ``no-seen-guard`` (a
+rate rarer than once in the calibration's minutes may get a level under the highest peak
+they hold), ``change-one-step`` (the sensor channel's curve change taken from one monitor
+step to the next, as before ``sensor.CHANGE_SPAN_S``), ``before-tail-limits`` (both: the
+calibration before ``tail.py`` had either limit), ``hold-0.5`` (CFAM's deviation, where the
+command lies farther out in the nominal commands than the curve's minimum, measured against
+the nearest minimum of the last half second: the bend's exit, where CFAM's minimum falls
+back toward straight ahead while the controller still turns), ``shape-median`` (the shared
+shape is the median of the fitted candidates' own shapes, not that of the one with the most
+episodes), ``deviation-high-references`` (a deviation channel's CUSUM references only at the
+95th-99.5th percentiles), ``sensor-high-references`` (the sensor channel's CUSUM references
+only at the 95th-99.5th percentiles: sensor faults are large at once) and
 ``sensor-choice-within`` (the sensor channel's rule chosen among those a persistent score of
 ``calibrate.SENSOR_FAULT_SCORE`` sets off within a second, as a deviation channel's is among
 those its reach allows) and ``sensor-detail-both-sides`` (less image detail than nominal
@@ -63,9 +63,9 @@ the calibration before it), ``sfam-scaled`` (SFAM on one too), ``scale-unblurred
 step or two steps either way instead of one); for the expected false alarms,
 ``held-out-switch`` (the tail's estimate unless the drives left out contradicted it, then
 theirs: the estimate before ``detection/held_out.py``) and ``tail-only`` (the tail's,
-whatever the drives left out raised). Each given variant runs in turn. Every
-channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of its class,
-as ``evaluate`` measures them.
+whatever the drives left out raised). Each given variant runs in turn. Every channel's row
+also prints its frame AUROC and hits at 1 % FPR on each fault of its class, as ``evaluate``
+measures them.
 
 ``--fault-scores`` prints, per sensor part, the nominal calibration drives' 99th percentile
 and highest sensor score and the median score inside each unseen sensor fault: how far a
@@ -241,6 +241,13 @@ def load_cached(path: Path) -> Drive:
             lag,
             faults,
         )
+
+
+def sensor_scores(norm: Any, drive: Drive) -> npt.NDArray[np.float64]:
+    """``(F,)`` a drive's sensor scores under ``norm``, the change taken over the norm's span
+    as ``detection.channels`` takes it (``drive.lag`` frames make one of the monitor's steps)."""
+    lag = drive.lag * norm.lag(drive.lag * drive.interval_ns)
+    return np.asarray(norm.score(drive.curves, lag, drive.detail), dtype=np.float64)
 
 
 def model_digest(path: Path) -> str:
@@ -466,7 +473,7 @@ def calibrated_rows(
                 scores = [scored_deviation(d, detection) for d in evaluated]
             else:
                 norm = SensorNorm.from_dict(detection["sensor"]["norm"])
-                scores = [norm.score(d.curves, d.lag, d.detail) for d in evaluated]
+                scores = [sensor_scores(norm, d) for d in evaluated]
             rules = [rule.at_interval(d.interval_ns) for d in evaluated]
             channels = [ChannelScores.of(s, r) for s, r in zip(scores, rules, strict=True)]
             label = name if channel == "deviation" else f"{name}-sensor"
@@ -683,8 +690,9 @@ def fault_scores(vehicle: str, nominal_minutes: float, calibration_minutes: floa
     parts, unseen = found
     for name, part in parts.items():
         drives = part["calibration"]
-        norm = fit_norm([d.curves for d in drives], [d.detail for d in drives])
-        nominal = np.concatenate([norm.score(d.curves, d.lag, d.detail) for d in drives])
+        step = int(np.median([d.interval_ns for d in drives]))
+        norm = fit_norm([d.curves for d in drives], [d.detail for d in drives], step)
+        nominal = np.concatenate([sensor_scores(norm, d) for d in drives])
         q99, top = np.nanquantile(nominal, [0.99, 1.0])
         medians: dict[str, list[float]] = {}
         for drive in unseen[name]:
@@ -694,7 +702,7 @@ def fault_scores(vehicle: str, nominal_minutes: float, calibration_minutes: floa
                 inside = (drive.stamp_ns >= int(fault["start_ns"])) & (
                     drive.stamp_ns <= int(fault["end_ns"])
                 )
-                score = norm.score(drive.curves, drive.lag, drive.detail)[inside]
+                score = sensor_scores(norm, drive)[inside]
                 medians.setdefault(str(fault["kind"]), []).append(float(np.nanmedian(score)))
         print(
             f"{vehicle:8} {name}-sensor nominal 99th percentile {q99:.2f}, highest {top:.2f}; "
@@ -760,6 +768,7 @@ VARIANTS = (
     "no-seen-guard",
     "before-tail-limits",
     "hold-0.5",
+    "change-one-step",
 )
 
 
@@ -816,6 +825,8 @@ def use_variant(variant: str) -> None:
     HOLD_S = 0.5 if variant == "hold-0.5" else 0.0
     if HOLD_S > 0:  # calibration measures its drives against the earlier minima too
         command_scale.CommandScale.deviation = held_deviation  # type: ignore[method-assign]
+    if variant == "change-one-step":  # a norm with no span takes the change over one step
+        sensor.CHANGE_SPAN_S = None  # type: ignore[assignment]
     if variant in ("shape-cap-1", "before-tail-limits"):  # tails extrapolated up to shape 1
         tail.SHAPE_RANGE = (tail.SHAPE_RANGE[0], 1.0)
     if variant in ("no-seen-guard", "before-tail-limits"):  # levels under peaks seen allowed

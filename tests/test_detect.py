@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from anomon_forensics.detection.channels import sensor_detail
 from anomon_forensics.detection.sensor import (
     SensorNorm,
     between_drive_spread,
+    change_lag,
     cross_fitted_scores,
     curve_features,
     fit_norm,
@@ -314,6 +317,50 @@ def test_sensor_score_flags_a_frozen_and_a_flat_curve() -> None:
     assert np.isnan(features[:, 3]).all()  # no image detail given
     again = SensorNorm.from_dict(norm.as_dict())
     np.testing.assert_array_equal(again.score(test), score)
+
+
+def _camera_curves(rng: np.random.Generator, frames: int) -> np.ndarray:
+    """``(frames, 15)`` curves of a 30 Hz camera that now and then delivers a frame twice
+    (one frame in seven), as some camera drivers do: the curve repeats for one frame."""
+    grid = np.linspace(-1, 1, 15)
+    centres = np.cumsum(rng.normal(0, 0.02, frames)).clip(-0.8, 0.8)
+    curves = (grid[None, :] - centres[:, None]) ** 2 + rng.uniform(0, 0.02, (frames, 1))
+    repeated = np.arange(7, frames, 7)
+    curves[repeated] = curves[repeated - 1]
+    return curves
+
+
+def test_the_curve_change_is_taken_over_a_span_of_time() -> None:
+    step = 33_333_333  # a 30 Hz camera
+    assert change_lag(0.2, step) == 6
+    assert change_lag(0.2, 100_000_000) == 2  # 10 Hz
+    assert change_lag(0.2, 400_000_000) == 1  # a step longer than the span: the next one
+    assert change_lag(None, step) == 1  # files calibrated before the span
+    assert change_lag(0.2, 0) == 1  # a drive whose frames share one stamp
+    rng = np.random.default_rng(13)
+    drives = [_camera_curves(rng, 900) for _ in range(3)]
+    spanned = fit_norm(drives, None, step)
+    assert spanned.change_span_s == pytest.approx(0.2)
+    assert spanned.lag(step) == 6
+    unseen = _camera_curves(rng, 300)
+    unseen[150:] = unseen[149]  # then the camera freezes
+    # A frame delivered twice is no frozen camera over 0.2 s; frozen that long, it is.
+    score = spanned.score(unseen, spanned.lag(step))
+    assert np.nanmax(score[:150]) < 5.0
+    assert score[150 + 6 :].min() > 2.5 * np.nanmax(score[:150])
+    # Over one step, as before the span, every repeated frame changes as little as a frozen
+    # camera: one in seven nominal frames widens the norm until the freeze scores no higher.
+    stepwise = fit_norm(drives)
+    assert stepwise.change_span_s is None
+    assert stepwise.lag(step) == 1
+    before = stepwise.score(unseen)
+    assert before[150 + 6 :].min() <= before[np.arange(7, 150, 7)].max() + 1e-9
+    # The span is kept in the model file; a file without it scores the change over one step.
+    assert SensorNorm.from_dict(spanned.as_dict()).change_span_s == pytest.approx(0.2)
+    assert "change_span_s" not in stepwise.as_dict()
+    crossed = cross_fitted_scores(drives, None, step)
+    others = replace(spanned, centre=fit_norm(drives[1:], None, step).centre)
+    np.testing.assert_array_equal(crossed[0], others.score(drives[0], 6))
 
 
 def test_image_detail_is_the_mean_neighbour_difference() -> None:

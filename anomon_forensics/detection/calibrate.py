@@ -102,9 +102,9 @@ def calibrate_monitor(
     }
     if curves is not None:
         kept = None if details is None else list(details)
-        norm = fit_norm(list(curves), kept)
+        norm = fit_norm(list(curves), kept, interval_ns)
         # The alarm level comes from each drive scored as if unseen.
-        scores = cross_fitted_scores(list(curves), kept)
+        scores = cross_fitted_scores(list(curves), kept, interval_ns)
         section["sensor"] = {
             "norm": norm.as_dict(),
             **{
