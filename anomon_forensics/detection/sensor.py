@@ -40,14 +40,14 @@ SIDES = np.array([1.0, -1.0, 0.0, 1.0])
 RELATIVE_FLOOR = 1e-6
 #: The smallest scale of a log-feature: changes under 1 % are never a fault by themselves.
 MIN_SCALE = np.full(len(FEATURES), 0.01)
-#: The chi-square distribution's 10 % quantile for 1-10 degrees of freedom: a few drives'
-#: spread understates how far the next drive may lie, so its 90 % upper bound is used.
 #: The curve's change is measured over this much time, not one frame: on a 30 Hz camera two
 #: consecutive curves differ by little more than the network's own jitter, and a one-frame
 #: change dips far under its median on nominal driving (the van's sensor part raised 21 false
 #: alarms in 4.8 hours of folds that way). Over a fixed span the feature means the same on
 #: every camera rate; a frozen camera shows it once frozen for that long.
 CHANGE_SPAN_S = 0.2
+#: The chi-square distribution's 10 % quantile for 1-10 degrees of freedom: a few drives'
+#: spread understates how far the next drive may lie, so its 90 % upper bound is used.
 CHI2_10 = (0.01579, 0.2107, 0.5844, 1.0636, 1.6103, 2.2041, 2.8331, 3.4895, 4.1682, 4.8652)
 
 
