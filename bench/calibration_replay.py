@@ -246,7 +246,7 @@ def load_cached(path: Path) -> Drive:
 def sensor_scores(norm: Any, drive: Drive) -> npt.NDArray[np.float64]:
     """``(F,)`` a drive's sensor scores under ``norm``, the change taken over the norm's span
     as ``detection.channels`` takes it (``drive.lag`` frames make one of the monitor's steps)."""
-    lag = drive.lag * norm.lag(drive.lag * drive.interval_ns)
+    lag = norm.lag(drive.interval_ns, drive.lag)
     return np.asarray(norm.score(drive.curves, lag, drive.detail), dtype=np.float64)
 
 

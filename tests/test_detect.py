@@ -342,6 +342,7 @@ def test_the_curve_change_is_taken_over_a_span_of_time() -> None:
     spanned = fit_norm(drives, None, step)
     assert spanned.change_span_s == pytest.approx(0.2)
     assert spanned.lag(step) == 6
+    assert spanned.lag(step, 6) == 6  # a monitor stepping every 6 frames: one of its steps
     unseen = _camera_curves(rng, 300)
     unseen[150:] = unseen[149]  # then the camera freezes
     # A frame delivered twice is no frozen camera over 0.2 s; frozen that long, it is.

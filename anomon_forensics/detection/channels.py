@@ -201,8 +201,7 @@ def sensor_channel(
         if options.sensor_threshold is not None:
             rule = replace(rule, reference=options.sensor_threshold)
         # SFAM's curves change between frames its own steps apart, as calibrated.
-        stride = sfam_stride if name == "sfam" else 1
-        lag = stride * norm.lag(stride * interval_ns)
+        lag = norm.lag(interval_ns, sfam_stride if name == "sfam" else 1)
         detail = sensor_detail(scores)
         parts.append(
             SensorPart(name, norm.score(scores.curves, lag, detail), rule.at_interval(interval_ns))

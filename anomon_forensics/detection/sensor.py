@@ -109,9 +109,10 @@ class SensorNorm:
     detail_at: DetailAt = "camera"
     change_span_s: float | None = None
 
-    def lag(self, step_ns: int) -> int:
-        """Monitor steps ``step_ns`` apart between the curves whose change is taken."""
-        return change_lag(self.change_span_s, step_ns)
+    def lag(self, frame_ns: int, stride: int = 1) -> int:
+        """Frames, ``frame_ns`` apart, between the curves whose change is taken, for a
+        monitor that steps every ``stride`` frames (a whole number of its steps)."""
+        return stride * change_lag(self.change_span_s, stride * frame_ns)
 
     def score(
         self, curves: npt.NDArray[np.floating], lag: int = 1, detail: FloatArray | None = None
