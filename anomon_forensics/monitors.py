@@ -19,6 +19,7 @@ import numpy.typing as npt
 from .baselines.motion import MotionMonitor
 from .baselines.regressor import RegressorMonitor
 from .detection.calibrate import stored_rule
+from .detection.command_scale import CommandScale
 from .detection.triggers import TriggerRule
 from .drive import DriveOptions
 from .errors import UsageError
@@ -76,10 +77,14 @@ def _first_line(err: BaseException) -> str:
 
 
 def _check_thresholds(record: dict[str, Any]) -> None:
-    """Every threshold and trigger of the record is finite (a NaN one could never fire)."""
+    """Every threshold and trigger of the record is finite (a NaN one could never fire), and
+    its command scale is whole."""
     if not math.isfinite(float(record["threshold"])):
         raise ValueError(f"threshold {record['threshold']} is not a finite number")
-    for channel, part in (record.get("detection") or {}).items():
+    detection = record.get("detection") or {}
+    if "command_scale" in detection:
+        CommandScale.from_dict(detection["command_scale"])
+    for channel, part in detection.items():
         if channel in ("deviation", "sensor"):
             for name in ("cusum", "k-of-n"):
                 if name in part:

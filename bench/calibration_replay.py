@@ -414,8 +414,9 @@ def held_gaps(recorded: npt.NDArray[np.float64], best: npt.NDArray[np.float64]) 
     return gaps
 
 
-def held_deviation(self: Any, recorded: Any, best: Any) -> Any:
-    """``CommandScale.deviation`` measured against the minima of the last ``HOLD_S`` s."""
+def held_deviation(self: Any, recorded: Any, best: Any, interval_ns: int = 0) -> Any:
+    """``CommandScale.deviation`` measured against the minima of the last ``HOLD_S`` s (no
+    lead)."""
     return held_gaps(self.share_below(recorded), self.share_below(best))
 
 
@@ -429,7 +430,7 @@ def scored_deviation(drive: Drive, detection: dict[str, Any]) -> npt.NDArray[np.
     value = (
         held_deviation(scale, drive.recorded, best)
         if HOLD_S > 0
-        else scale.deviation(drive.recorded, best)
+        else scale.deviation(drive.recorded, best, drive.interval_ns)
     )
     return np.where(np.isfinite(drive.deviation), value, np.nan)
 
@@ -729,7 +730,7 @@ def print_candidates(
         floor = resolution_floor(part["record"])
         if name in scaled_monitors:  # on the nominal commands' scale, as calibrate has it
             commands = [(d.recorded, curve_minimum(d.curves, d.grid)) for d in drives]
-            scores, floor = command_scaled(scores, commands, floor), SCALED_FLOOR
+            scores, floor = command_scaled(scores, commands, floor, interval), SCALED_FLOOR
         candidates = alarm_rate._fit(scores, "cusum", per_hour, floor, interval, 10)
         for c in candidates:
             tail = c.tail
@@ -769,6 +770,7 @@ VARIANTS = (
     "before-tail-limits",
     "hold-0.5",
     "change-one-step",
+    "no-lead",
 )
 
 
@@ -804,12 +806,14 @@ def use_variant(variant: str) -> None:
     from anomon_forensics.detection import (
         alarm_rate,
         calibrate,
+        command_lead,
         command_scale,
         held_out,
         sensor,
         tail,
     )
 
+    importlib.reload(command_lead)
     importlib.reload(sensor)
     importlib.reload(tail)
     importlib.reload(held_out)
@@ -825,6 +829,8 @@ def use_variant(variant: str) -> None:
     HOLD_S = 0.5 if variant == "hold-0.5" else 0.0
     if HOLD_S > 0:  # calibration measures its drives against the earlier minima too
         command_scale.CommandScale.deviation = held_deviation  # type: ignore[method-assign]
+    if variant == "no-lead":  # CFAM's minimum against the frame's own command only
+        command_lead.LEAD_S = 0.0  # type: ignore[assignment]
     if variant == "change-one-step":  # a norm with no span takes the change over one step
         sensor.CHANGE_SPAN_S = None  # type: ignore[assignment]
     if variant in ("shape-cap-1", "before-tail-limits"):  # tails extrapolated up to shape 1

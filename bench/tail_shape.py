@@ -100,8 +100,9 @@ def channel_scores(
     deviation_held = [d.deviation for d in held]
     if name in SCALED_MONITORS:
         commands = [(d.recorded, curve_minimum(d.curves, d.grid)) for d in fit]
-        deviation_fit = command_scaled(deviation_fit, commands, floor)
-        detection = {"command_scale": fit_scale([c[0] for c in commands], floor).as_dict()}
+        deviation_fit = command_scaled(deviation_fit, commands, floor, interval)
+        scale = fit_scale([c[0] for c in commands], floor, interval)
+        detection = {"command_scale": scale.as_dict()}
         deviation_held = [replay.scored_deviation(d, detection) for d in held]
         floor = SCALED_FLOOR
     curves, details = [d.curves for d in fit], [d.detail for d in fit]

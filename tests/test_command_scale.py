@@ -106,8 +106,9 @@ def test_calibration_with_commands_stores_the_scale_and_sets_the_rule_on_it() ->
     scale = stored_command_scale({"detection": section})
     assert scale is not None
     np.testing.assert_allclose(scale.levels, fit_scale(recorded, 0.3).levels)
+    assert scale.lead == fit_scale(recorded, 0.3, INTERVAL_NS).lead  # fitted at the frame rate
     expected = calibrate_monitor(
-        cross_fitted_deviations(recorded, best, 0.3),
+        cross_fitted_deviations(recorded, best, 0.3, INTERVAL_NS),
         None,
         INTERVAL_NS,
         1.0,
@@ -147,7 +148,7 @@ def test_the_channel_triggers_on_the_scaled_deviation_where_the_model_has_a_scal
     )
     scale = stored_command_scale({"detection": section})
     assert scale is not None
-    np.testing.assert_allclose(scaled.score[3:], scale.deviation(steering, guess)[3:])
+    np.testing.assert_allclose(scaled.score[3:], scale.deviation(steering, guess, INTERVAL_NS)[3:])
     assert np.isnan(scaled.score[:3]).all()
     in_units = np.abs(steering - guess)
     in_units[:3] = np.nan

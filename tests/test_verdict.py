@@ -156,6 +156,8 @@ def _edited_model(source: Path, target: Path, edit: str) -> Path:
         record["threshold"] = float("nan")
     elif edit == "nan-trigger":
         record["detection"]["deviation"]["cusum"]["trigger"]["level"] = float("nan")
+    elif edit == "bad-lead":
+        record["detection"]["command_scale"]["lead"]["max_rate"] = -1.0
     elif edit == "missing-weights":
         state = record["state_dict"]
         del state[next(iter(state))]
@@ -174,6 +176,7 @@ def _edited_model(source: Path, target: Path, edit: str) -> Path:
     [
         ("nan-threshold", "not a finite number"),
         ("nan-trigger", "not finite"),
+        ("bad-lead", "command lead"),
         ("missing-weights", "damaged or incomplete"),
         ("wrong-shape", "damaged or incomplete"),
         ("no-config", "damaged or incomplete"),

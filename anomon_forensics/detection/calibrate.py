@@ -85,8 +85,9 @@ def calibrate_monitor(
         "rule": DEFAULT_RULE,
     }
     if commands is not None:
-        section["command_scale"] = fit_scale([c[0] for c in commands], floor).as_dict()
-        deviations = command_scaled(deviations, commands, floor)
+        scale = fit_scale([c[0] for c in commands], floor, interval_ns)
+        section["command_scale"] = scale.as_dict()
+        deviations = command_scaled(deviations, commands, floor, interval_ns)
         floor, reach = SCALED_FLOOR, SCALED_REACH
     section["deviation"] = {
         rule: calibrate_channel(
@@ -123,13 +124,14 @@ def calibrate_monitor(
 
 
 def command_scaled(
-    deviations: Sequence[FloatArray], commands: Commands, floor: float
+    deviations: Sequence[FloatArray], commands: Commands, floor: float, interval_ns: int = 0
 ) -> list[FloatArray]:
     """Each drive's ``(F,)`` deviation on the scale of the other drives' commands
-    (``command_scale.cross_fitted_deviations``; ``floor``: one grid step), NaN where the
-    deviation is: the score each calibration drive is calibrated on."""
+    (``command_scale.cross_fitted_deviations``; ``floor``: one grid step; ``interval_ns``:
+    the frames', for the lead), NaN where the deviation is: the score each calibration drive
+    is calibrated on."""
     recorded, best = [c[0] for c in commands], [c[1] for c in commands]
-    scaled = cross_fitted_deviations(recorded, best, floor)
+    scaled = cross_fitted_deviations(recorded, best, floor, interval_ns)
     return [np.where(np.isfinite(d), s, np.nan) for d, s in zip(deviations, scaled, strict=True)]
 
 
@@ -202,6 +204,13 @@ def stored_command_scale(record: Mapping[str, Any]) -> CommandScale | None:
     """The scale a model's deviation is calibrated on (None: steering units)."""
     part = record.get("detection", {}).get("command_scale")
     return None if part is None else CommandScale.from_dict(part)
+
+
+def has_lead(record: Mapping[str, Any]) -> bool:
+    """Whether a model's deviation meets the commands that follow its minimum
+    (``command_lead.py``)."""
+    scale = stored_command_scale(record)
+    return scale is not None and scale.lead is not None
 
 
 def stored_sensor_norm(record: Mapping[str, Any]) -> SensorNorm | None:

@@ -173,7 +173,7 @@ def deviation_channel(
     scale = stored_command_scale(scores.model)
     scaled = None
     if scale is not None:
-        value = scale.deviation(steering, scores.best)
+        value = scale.deviation(steering, scores.best, interval_ns)
         scaled = np.where(np.isfinite(scores.deviation), value, np.nan)
     return DeviationChannel(**vars(scores), rule=rule, scaled=scaled)
 

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from .command_lead import CommandLead, fit_lead
+
 FloatArray = npt.NDArray[np.float64]
 #: The monitors whose deviation is calibrated on a command scale.
 SCALED_MONITORS = ("cfam",)
@@ -39,10 +41,13 @@ SAMPLES = 1001
 @dataclass(frozen=True)
 class CommandScale:
     """The blurred nominal distribution of recorded commands: at each of the increasing
-    ``knots (K,)`` (steering units), the share ``levels (K,)`` of nominal commands below it."""
+    ``knots (K,)`` (steering units), the share ``levels (K,)`` of nominal commands below it;
+    ``lead``: how the curve's minimum meets the commands that follow (``command_lead.py``;
+    None: the frame's own command only, as calibrated before it)."""
 
     knots: FloatArray
     levels: FloatArray
+    lead: CommandLead | None = None
 
     def share_below(self, command: FloatArray) -> FloatArray:
         """``(F,)`` the share of nominal commands below each ``command (F,)`` (NaN stays NaN;
@@ -51,26 +56,38 @@ class CommandScale:
         out = np.interp(np.nan_to_num(values), self.knots, self.levels)
         return np.where(np.isfinite(values), out, np.nan)
 
-    def deviation(self, recorded: FloatArray, best: FloatArray) -> FloatArray:
+    def deviation(self, recorded: FloatArray, best: FloatArray, interval_ns: int = 0) -> FloatArray:
         """``(F,)`` the share of nominal commands between ``recorded (F,)`` and the curve's
-        minimum ``best (F,)``: 0 to 1 (NaN where either is)."""
-        return np.abs(self.share_below(recorded) - self.share_below(best))
+        minimum ``best (F,)``: 0 to 1 (NaN where either is). With a lead and the frames'
+        interval, the smallest share between each minimum and the commands that follow it
+        (``CommandLead.gaps``)."""
+        recorded_share, best_share = self.share_below(recorded), self.share_below(best)
+        if self.lead is None:
+            return np.abs(recorded_share - best_share)
+        values = np.asarray(recorded, dtype=np.float64)
+        return self.lead.gaps(values, recorded_share, best_share, interval_ns)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"knots": self.knots.tolist(), "levels": self.levels.tolist()}
+        out: dict[str, Any] = {"knots": self.knots.tolist(), "levels": self.levels.tolist()}
+        if self.lead is not None:
+            out["lead"] = self.lead.as_dict()
+        return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> CommandScale:
+        lead = values.get("lead")
         return cls(
             np.asarray(values["knots"], dtype=np.float64),
             np.asarray(values["levels"], dtype=np.float64),
+            None if lead is None else CommandLead.from_dict(lead),
         )
 
 
-def fit_scale(commands: Sequence[FloatArray], step: float) -> CommandScale:
+def fit_scale(commands: Sequence[FloatArray], step: float, interval_ns: int = 0) -> CommandScale:
     """The scale of nominal ``commands`` (one ``(F,)`` array per drive, NaN: no command),
     their distribution blurred by ``step`` either way (a box kernel: each command counts as
-    spread evenly over ``command +- step``)."""
+    spread evenly over ``command +- step``); with the frames' ``interval_ns``, the lead of
+    ``command_lead.py`` fitted on them too (0: none)."""
     pooled = np.concatenate([np.asarray(c, dtype=np.float64) for c in commands])
     pooled = pooled[np.isfinite(pooled)]
     if pooled.size == 0:
@@ -80,20 +97,24 @@ def fit_scale(commands: Sequence[FloatArray], step: float) -> CommandScale:
     # The blurred distribution is linear between the ends of the samples' spreads: exact there.
     knots = np.unique(np.concatenate([samples - width, samples + width]))
     ramps = np.clip((knots[:, None] - samples[None, :] + width) / (2 * width), 0.0, 1.0)
-    return CommandScale(knots, ramps.mean(axis=1))
+    return CommandScale(knots, ramps.mean(axis=1), fit_lead(commands, interval_ns))
 
 
 def cross_fitted_deviations(
-    recorded: Sequence[FloatArray], best: Sequence[FloatArray], step: float
+    recorded: Sequence[FloatArray],
+    best: Sequence[FloatArray],
+    step: float,
+    interval_ns: int = 0,
 ) -> list[FloatArray]:
     """Each drive's ``(F,)`` deviation on the scale fitted on the other drives (its own where
     there is one drive only): what an unseen drive's deviation is, for calibrating the alarm
-    level (a drive's own sharpest bends widen the scale's tails for that drive)."""
+    level (a drive's own sharpest bends widen the scale's tails for that drive). With the
+    frames' ``interval_ns``, each scale has its lead (``fit_scale``)."""
     if len(recorded) < 2:
-        scale = fit_scale(recorded, step)
-        return [scale.deviation(r, b) for r, b in zip(recorded, best, strict=True)]
+        scale = fit_scale(recorded, step, interval_ns)
+        return [scale.deviation(r, b, interval_ns) for r, b in zip(recorded, best, strict=True)]
     out = []
     for i, (r, b) in enumerate(zip(recorded, best, strict=True)):
-        scale = fit_scale([c for j, c in enumerate(recorded) if j != i], step)
-        out.append(scale.deviation(r, b))
+        scale = fit_scale([c for j, c in enumerate(recorded) if j != i], step, interval_ns)
+        out.append(scale.deviation(r, b, interval_ns))
     return out

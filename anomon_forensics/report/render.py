@@ -21,6 +21,7 @@ import numpy as np
 from anomon_forensics import __version__
 from anomon_forensics.analysis import Analysis
 from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
+from anomon_forensics.detection.calibrate import has_lead
 from anomon_forensics.detection.channels import (
     SensorChannel,
     expected_false_alarms,
@@ -387,8 +388,9 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
         for f in analysis.known_faults
     ]
     scaled = [name.upper() for name, c in analysis.monitors.items() if c.scaled is not None]
+    led = [name.upper() for name, c in analysis.monitors.items() if has_lead(c.model)]
     figure = plots.timeline(
-        analysis.t_s, analysis.plan.steering, rows, spans, cusum, known, scaled=scaled
+        analysis.t_s, analysis.plan.steering, rows, spans, cusum, known, scaled=scaled, led=led
     )
     figure.savefig(figures / "timeline.png", dpi=100)
 
