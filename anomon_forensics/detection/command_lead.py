@@ -15,9 +15,9 @@ count: no step on the way may change faster than :data:`RATE_MARGIN` times the f
 (:data:`RATE_QUANTILE`) change of the nominal commands. A controller fault's command does not
 move to meet the minimum: a stale command stays where it was while the road opens out, a
 wrong one is held, and where either ends the command jumps back, faster than nominal driving
-ever turns (on the simulated vehicles 18 to 120 times the fastest nominal change), so no
-fault frame is forgiven by its own ending. What is forgiven is a controller that reaches the
-right command smoothly within half a second.
+ever turns (on the simulated vehicles at least 8 times the nominal commands' 99.9th
+percentile change), so no fault frame is forgiven by its own ending. What is forgiven is a
+controller that reaches the right command smoothly within half a second.
 """
 
 from __future__ import annotations
