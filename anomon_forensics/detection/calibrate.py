@@ -206,13 +206,6 @@ def stored_command_scale(record: Mapping[str, Any]) -> CommandScale | None:
     return None if part is None else CommandScale.from_dict(part)
 
 
-def has_lead(record: Mapping[str, Any]) -> bool:
-    """Whether a model's deviation meets the commands that follow its minimum
-    (``command_lead.py``)."""
-    scale = stored_command_scale(record)
-    return scale is not None and scale.lead is not None
-
-
 def stored_sensor_norm(record: Mapping[str, Any]) -> SensorNorm | None:
     part = record.get("detection", {}).get("sensor")
     return None if part is None else SensorNorm.from_dict(part["norm"])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import matplotlib
 
@@ -115,7 +115,7 @@ def timeline(
     known: Sequence[tuple[float, float, str]] = (),
     layout: str = "fixed",
     scaled: Sequence[str] = (),
-    led: Sequence[str] = (),
+    led: Mapping[str, float] | None = None,
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
@@ -124,7 +124,7 @@ def timeline(
     (start, end, kind) of the faults a truth or labels file records, hatched on every row;
     ``scaled``: the monitors whose deviation is on their command scale
     (``detection.command_scale``); ``led``: those of them whose minimum meets the commands
-    that follow (``detection.command_lead``)."""
+    that follow, with how many seconds of them (``detection.command_lead``)."""
     rows = 1 + len(monitors)
     span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
     figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows))
@@ -182,8 +182,8 @@ def timeline(
         else:
             measure = (
                 "share of nominal commands between the best candidate and the nearest "
-                "recorded command of the next 0.5 s"
-                if name in led
+                f"recorded command of the next {led[name]:g} s"
+                if led and name in led
                 else "share of nominal commands between the recorded and the best candidate"
                 if name in scaled
                 else "|recorded - best candidate|"

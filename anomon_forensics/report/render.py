@@ -21,7 +21,7 @@ import numpy as np
 from anomon_forensics import __version__
 from anomon_forensics.analysis import Analysis
 from anomon_forensics.detection.alarm_rate import FalseAlarmEstimate
-from anomon_forensics.detection.calibrate import has_lead
+from anomon_forensics.detection.calibrate import stored_command_scale
 from anomon_forensics.detection.channels import (
     SensorChannel,
     expected_false_alarms,
@@ -388,7 +388,8 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
         for f in analysis.known_faults
     ]
     scaled = [name.upper() for name, c in analysis.monitors.items() if c.scaled is not None]
-    led = [name.upper() for name, c in analysis.monitors.items() if has_lead(c.model)]
+    leads = {name.upper(): stored_command_scale(c.model) for name, c in analysis.monitors.items()}
+    led = {name: s.lead.seconds for name, s in leads.items() if s is not None and s.lead}
     figure = plots.timeline(
         analysis.t_s, analysis.plan.steering, rows, spans, cusum, known, scaled=scaled, led=led
     )
