@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 from conftest import assert_nested_close, assert_valid_summary
@@ -17,8 +18,33 @@ def test_the_golden_analysis_is_unchanged(tmp_path: Path) -> None:
     assert_valid_summary(json.loads((tmp_path / "report" / "summary.json").read_text()))
     expected = json.loads((GOLDEN / "summary.json").read_text())
     # Float tolerance: the same network on another CPU's kernels differs in the last digits,
-    # and the files round to six of them.
+    # and the files round to six of them. The sensor score differs more (0.2 % at its peak
+    # between an Intel and an AMD machine): it divides a curve's change between frames, a
+    # difference of nearly equal curves, by a small robust spread.
+    actual_sensor, expected_sensor = sensor_peaks(summary), sensor_peaks(expected)
+    assert_nested_close(actual_sensor, expected_sensor, rel=SENSOR_REL, abs_=2e-6)
     assert_nested_close(summary, expected, rel=1e-4, abs_=2e-6)
     actual_frames = pd.read_csv(io.StringIO(frames))
     expected_frames = pd.read_csv(GOLDEN / "frames.csv")
+    pd.testing.assert_series_equal(
+        actual_frames.pop("sensor_score"), expected_frames.pop("sensor_score"), rtol=SENSOR_REL
+    )
     pd.testing.assert_frame_equal(actual_frames, expected_frames, rtol=1e-3, atol=2e-6)
+
+
+#: How far the sensor score may differ from the stored one (see above).
+SENSOR_REL = 5e-3
+
+
+def sensor_peaks(summary: dict[str, Any]) -> list[float]:
+    """Take the incidents' peaks that are the sensor channel's out of ``summary`` (in place)
+    and return them, to be compared at the sensor score's own tolerance."""
+    peaks = []
+    for incident in summary["incidents"]:
+        by_monitor = incident["peak_deviation_by_monitor"]
+        if "sensor" in by_monitor:
+            sensor = by_monitor.pop("sensor")
+            peaks.append(sensor)
+            if incident["peak_deviation"] == sensor:
+                peaks.append(incident.pop("peak_deviation"))
+    return peaks
