@@ -84,6 +84,23 @@ def test_a_cusum_alarm_ends_soon_after_its_fault_however_large() -> None:
     assert fired[-1] == 89 + 10
 
 
+def test_a_high_cusum_level_still_ends_its_alarm_within_its_hold_after_the_fault() -> None:
+    # At 20 Hz, half a second of evidence is 10 frames' worth: held under 500 + 10, not 1000.
+    rule = TriggerRule("cusum", reference=0.1, level=500.0, interval_ns=50_000_000)
+    assert rule.cap == 510.0
+    score = np.full(400, 0.05)  # half the reference: the evidence falls 0.5 a frame
+    score[50:90] = 20.0
+    fired = np.flatnonzero(rule.fires(score))
+    assert fired[0] == 52
+    assert fired[-1] == 89 + 20  # a second after the fault, not 20 s
+    # The same span of time at twice the frame rate.
+    fast = np.repeat(score, 2)
+    fired_fast = np.flatnonzero(rule.at_interval(25_000_000).fires(fast))
+    assert fired_fast[-1] == 2 * 90 - 1 + 40
+    # A low level keeps its cap of twice the level.
+    assert TriggerRule("cusum", 0.1, level=5.0, interval_ns=50_000_000).cap == 10.0
+
+
 def test_kth_largest_agrees_with_counting_frames() -> None:
     rng = np.random.default_rng(1)
     score = rng.uniform(size=400)

@@ -7,8 +7,11 @@ the reference adds nothing, one below it takes evidence away, one far above it a
 frames. ``g`` is the ratio of the analysed to the calibrated frame interval, so the evidence
 grows at the same rate per second at any frame rate.
 
-The statistic is held under :data:`CAP` times the alarm level, so that an alarm ends soon
-after its fault does (about ``h / g`` frames) however large the fault was.
+The statistic is held under the alarm level plus :data:`HOLD_S` seconds of evidence (and under
+:data:`CAP` times the level), so that an alarm ends within about that long after its fault
+does, however large the fault was and however high the level: held at twice a level of 526,
+the van's CFAM stayed in alarm for 13 s after a deviation of 0.7 s, and the incident pointed
+at 15 s of road.
 
 ``k-of-n`` (the paper's Fig. 4): alarm while at least ``k`` of the last ``n`` frames exceed the
 threshold ``r``.
@@ -30,8 +33,10 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 RULES = ("cusum", "k-of-n")
-#: The CUSUM statistic is held under this many alarm levels.
+#: The CUSUM statistic is held under this many alarm levels...
 CAP = 2.0
+#: ...and under the level plus this many seconds of evidence (at a frame's worth a frame).
+HOLD_S = 0.5
 
 
 def cusum(
@@ -108,8 +113,17 @@ class TriggerRule:
         """``(F,)`` the evidence the rule compares with its level: CUSUM's ``S``, or the
         k-th largest score of the window."""
         if self.rule == "cusum":
-            return cusum(score, self.reference, self.gain, CAP * self.level)
+            return cusum(score, self.reference, self.gain, self.cap)
         return kth_largest(score, self.k, self.n)
+
+    @property
+    def cap(self) -> float:
+        """What the CUSUM statistic is held under: :data:`CAP` levels, or the level plus
+        :data:`HOLD_S` seconds of frames at the calibrated interval if that is lower (with no
+        evidence, the statistic falls one per calibrated frame's worth of time)."""
+        if not self.interval_ns:
+            return CAP * self.level
+        return min(CAP * self.level, self.level + HOLD_S * 1e9 / self.interval_ns)
 
     def fires(self, score: FloatArray) -> BoolArray:
         """``(F,)`` True while the alarm is raised."""
