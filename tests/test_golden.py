@@ -37,14 +37,13 @@ SENSOR_REL = 5e-3
 
 
 def sensor_peaks(summary: dict[str, Any]) -> list[float]:
-    """Take the incidents' peaks that are the sensor channel's out of ``summary`` (in place)
-    and return them, to be compared at the sensor score's own tolerance."""
+    """Take the incidents' sensor peaks out of ``summary`` (in place) and return them, to be
+    compared at the sensor score's own tolerance. Each incident's overall peak, the largest
+    of its monitors' (both rounded alike), is checked as such and taken out too."""
     peaks = []
     for incident in summary["incidents"]:
         by_monitor = incident["peak_deviation_by_monitor"]
+        assert incident.pop("peak_deviation") == max(by_monitor.values())
         if "sensor" in by_monitor:
-            sensor = by_monitor.pop("sensor")
-            peaks.append(sensor)
-            if incident["peak_deviation"] == sensor:
-                peaks.append(incident.pop("peak_deviation"))
+            peaks.append(by_monitor.pop("sensor"))
     return peaks

@@ -35,7 +35,8 @@ BoolArray = npt.NDArray[np.bool_]
 RULES = ("cusum", "k-of-n")
 #: The CUSUM statistic is held under this many alarm levels...
 CAP = 2.0
-#: ...and under the level plus this many seconds of evidence (at a frame's worth a frame).
+#: ...and under the level plus this many seconds' worth of evidence (one per calibrated
+#: frame interval: what the statistic loses in that time with no evidence).
 HOLD_S = 0.5
 
 
