@@ -50,6 +50,19 @@ NOMINAL_SEEDS = range(500, 510)
 FAULT_SEEDS = range(600, 603)
 
 
+#: Ends the tables this bench writes at the top of ``bench/results.md``; the reading of them
+#: that follows, and every other benchmark's section, is kept as it was.
+END_OF_TABLES = "\n<!-- end of the tables bench/evaluation.py writes -->\n"
+
+
+def text_after_tables(results: str) -> str:
+    """What follows this bench's tables in ``results``: from its end marker, or, in a file
+    written before the marker, from the first ``## `` heading (the next benchmark's)."""
+    if END_OF_TABLES in results:
+        return results.partition(END_OF_TABLES)[2]
+    return results[results.index("\n## ") :] if "\n## " in results else "\n"
+
+
 def evaluation_set() -> list[Path]:
     DATA.mkdir(parents=True, exist_ok=True)
     plan = [("nominal", seed, 120.0) for seed in NOMINAL_SEEDS]
@@ -119,9 +132,8 @@ def main() -> None:
     print(table)
     minutes = (time.perf_counter() - started) / 60
     nominal = sum(1 for p in drives if p.name.startswith("nominal"))
-    # Every other benchmark's section (the first "## " heading on) is kept below this one.
     earlier = args.results.read_text() if args.results.is_file() else ""
-    kept = earlier[earlier.index("\n## ") + 1 :] if "\n## " in earlier else ""
+    kept = text_after_tables(earlier)
     args.results.write_text(
         "# Evaluation\n\n"
         "Reproduce with `.venv/bin/python bench/evaluation.py` (it simulates the set, fits the "
@@ -136,7 +148,8 @@ def main() -> None:
         "onset; frame AUROC of the fault-window frames against every nominal frame. "
         '"Own class" marks the faults a monitor (and its baseline) is meant to catch.\n\n'
         + table
-        + ("\n" + kept if kept else "")
+        + END_OF_TABLES
+        + kept
     )
     print(f"wrote {args.results} and {args.out}", file=sys.stderr)
 
