@@ -1,12 +1,13 @@
 """CFAM trained with and without steering-balanced draws, per vehicle, on unseen drives.
 
     python bench/steering_balance.py [--variants sedan compact shuttle] [--balance 0 0.5]
-        [--frames-per-epoch 0] [--mirror off] [--lr-schedule constant] [--seeds 0]
+        [--frames-per-epoch 0] [--mirror off] [--lr-schedule constant] [--epochs 5] [--seeds 0]
 
 For each variant of ``bench/generalisation.py`` (its drives, simulated there if missing, under
 ``bench/_data/generalisation/<variant>/``) and each ``--steering-balance`` value and training seed
 (``--seeds``), epoch size (``--frames-per-epoch``, 0: every training frame), mirroring
-(``--mirror off on``) and learning-rate schedule (``--lr-schedule constant cosine``), with
+(``--mirror off on``), learning-rate schedule (``--lr-schedule constant cosine``) and epochs
+(``--epochs``, the most ``train cfam`` runs; ``..._epochs<N>/`` where not 5), with
 every other option at its default:
 
 1. ``train cfam`` on the five training drives (timed; kept under ``cfam_balance<B>_seed<S>/``,
@@ -40,7 +41,7 @@ from generalisation import DATA, _n, commit, drives, run  # noqa: E402
 
 CONTROLLER = ("late-right", "early-left")
 #: Unseen nominal minutes per variant, as ``bench/generalisation.py`` was run with.
-NOMINAL_MINUTES = {"sedan": 32.0}
+NOMINAL_MINUTES = {"sedan": 32.0, "van": 32.0}
 
 
 def figures(
@@ -51,13 +52,15 @@ def figures(
     frames_per_epoch: str = "0",
     mirror: str = "off",
     schedule: str = "constant",
+    epochs: str = "5",
 ) -> dict[str, Any]:
     folder = DATA / vehicle
     sets = drives(folder, vehicle, NOMINAL_MINUTES.get(vehicle, 16.0), 2)
     epoch = "" if frames_per_epoch == "0" else f"_epoch{frames_per_epoch}"
     mirrored = "_mirror" if mirror == "on" else ""
     decayed = "" if schedule == "constant" else f"_{schedule}"
-    models = folder / f"cfam_balance{balance}_seed{seed}{epoch}{mirrored}{decayed}"
+    longer = "" if epochs == "5" else f"_epochs{epochs}"
+    models = folder / f"cfam_balance{balance}_seed{seed}{epoch}{mirrored}{decayed}{longer}"
     models.mkdir(exist_ok=True)
     model = models / "cfam.pt"
     timing = models / "train_seconds.json"
@@ -66,7 +69,7 @@ def figures(
         trained = ("--out", str(model), "--steering-balance", balance, "--seed", seed)
         trained += ("--frames-per-epoch", frames_per_epoch)
         trained += ("--mirror",) if mirror == "on" else ("--no-mirror",)
-        trained += ("--lr-schedule", schedule)
+        trained += ("--lr-schedule", schedule, "--epochs", epochs)
         run("train", "cfam", *map(str, sets["cfam"]), *trained)
         timing.write_text(json.dumps(time.perf_counter() - started))
     out = models / "evaluation"
@@ -75,7 +78,7 @@ def figures(
         evaluated = [
             p
             for p in sets["evaluation"]
-            if p.name.startswith(("nominal", *CONTROLLER, "frozen", "blackout", "noise"))
+            if p.name.startswith(("nominal", *CONTROLLER, "stale", "frozen", "blackout", "noise"))
         ]
         run("evaluate", *map(str, evaluated), "--out", str(out), "--cfam", str(model))
     return kept_figures("cfam", model, out, timing, CONTROLLER)
@@ -120,6 +123,7 @@ def main() -> None:
     parser.add_argument(
         "--lr-schedule", nargs="+", default=["constant"], choices=["constant", "cosine"]
     )
+    parser.add_argument("--epochs", nargs="+", default=["5"], help="most epochs trained")
     parser.add_argument(
         "--again", action="store_true", help="calibrate and evaluate kept models again"
     )
@@ -135,15 +139,18 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for vehicle in args.variants:
         settings = [
-            (b, n, m, r, s)
+            (b, n, m, r, e, s)
             for b in args.balance
             for n in args.frames_per_epoch
             for m in args.mirror
             for r in args.lr_schedule
+            for e in args.epochs
             for s in args.seeds
         ]
-        for balance, frames_per_epoch, mirror, schedule, seed in settings:
-            f = figures(vehicle, balance, seed, args.again, frames_per_epoch, mirror, schedule)
+        for balance, frames_per_epoch, mirror, schedule, epochs, seed in settings:
+            f = figures(
+                vehicle, balance, seed, args.again, frames_per_epoch, mirror, schedule, epochs
+            )
             faults = [
                 f"{r.get('detected', '-')}/{r.get('windows', '-')}, "
                 f"{_n(r.get('median_latency_s'))}, {_n(r.get('frame_auroc'), 3)}, "
