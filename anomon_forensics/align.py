@@ -16,6 +16,11 @@ FloatArray = npt.NDArray[np.float64]
 
 #: A frame interval this many times the median counts as a gap.
 GAP_FACTOR = 1.5
+#: Below this speed (m/s) the vehicle stands still: its camera sees the same scene frame
+#: after frame, as a frozen one does, and its commands move nothing, so no monitor judges it.
+STANDING_M_S = 0.1
+#: A speed field that never reaches this (m/s) in a drive is not read as the vehicle's speed.
+MOVING_M_S = 1.0
 #: A held command older than this many command periods is stale.
 STALE_PERIODS = 3
 
@@ -158,6 +163,8 @@ class DataQuality:
     undecodable_frames: int = 0
     #: Steering messages whose payload could not be decoded (skipped).
     undecodable_commands: int = 0
+    #: Frames where the vehicle stood still (:func:`standing_mask`): not judged.
+    standing_frames: int = 0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -176,7 +183,23 @@ class DataQuality:
             "resampled_away": self.resampled_away,
             "undecodable_frames": self.undecodable_frames,
             "undecodable_commands": self.undecodable_commands,
+            "standing_frames": self.standing_frames,
         }
+
+
+def standing_mask(speed: FloatArray) -> npt.NDArray[np.bool_]:
+    """``(F,)`` frames whose speed ``(F,)`` is under :data:`STANDING_M_S` either way (NaN, an
+    unknown speed: not standing)."""
+    with np.errstate(invalid="ignore"):
+        return np.abs(speed) < STANDING_M_S
+
+
+def is_speed(values: FloatArray | None) -> bool:
+    """Whether a drive's speed field ``(C,)`` says how fast the vehicle went: it must reach
+    :data:`MOVING_M_S` somewhere, for a command that steers only leaves its speed at 0."""
+    if values is None or not np.isfinite(values).any():
+        return False
+    return bool(np.nanmax(np.abs(values)) >= MOVING_M_S)
 
 
 def find_gaps(frame_ns: Int64Array) -> list[Gap]:

@@ -42,6 +42,9 @@ class Examination:
     scored_frames: int
     #: What kept frames from being scored, one phrase each.
     losses: list[str]
+    #: Frames where the vehicle stood still: nothing to judge, so not counted in
+    #: ``camera_frames`` either.
+    standing_frames: int = 0
 
     @property
     def share(self) -> float:
@@ -56,7 +59,10 @@ class Examination:
             f"{self.scored_frames} of {self.camera_frames} camera frames examined "
             f"({100 * self.share:.1f} %; a pass needs {100 * MIN_EXAMINED_SHARE:.0f} %)"
         )
-        return text + (f": {', '.join(self.losses)}" if self.losses else "")
+        text += f": {', '.join(self.losses)}" if self.losses else ""
+        if self.standing_frames:
+            text += f"; {self.standing_frames} more with the vehicle standing still, not judged"
+        return text
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -66,6 +72,7 @@ class Examination:
             "required_share": MIN_EXAMINED_SHARE,
             "enough": self.enough,
             "losses": list(self.losses),
+            "standing_frames": self.standing_frames,
             "text": self.sentence(),
         }
 
@@ -116,7 +123,9 @@ class Analysis:
         scored = np.zeros(len(self.plan), dtype=bool)
         for channel in self.monitors.values():
             scored |= channel.scored
+        standing = int(self.plan.standing.sum())
         expected = max(quality.camera_messages - quality.resampled_away, len(self.plan))
+        expected -= standing
         counts = (
             (quality.undecodable_frames, "undecodable"),
             (quality.duplicate_stamps, "dropped for a repeated stamp"),
@@ -124,7 +133,7 @@ class Analysis:
             (quality.frames_without_command, "without a steering command"),
         )
         losses = [f"{count} {what}" for count, what in counts if count]
-        return Examination(expected, int(scored.sum()), losses)
+        return Examination(expected, int(scored.sum()), losses, standing)
 
     def verdict(self) -> str:
         """``incident`` when one was found; else ``pass`` only when enough was examined,

@@ -276,6 +276,14 @@ def simulate_command(
             "for SFAM training drives.",
         ),
     ] = 0.0,
+    stop_seconds: Annotated[
+        float,
+        typer.Option(
+            "--stop-s",
+            help="Seconds the vehicle stands still in the drive's middle, as at a junction "
+            "(0: it never stops).",
+        ),
+    ] = 0.0,
 ) -> None:
     """Write a synthetic drive with an injected fault, and OUT.truth.json beside it."""
     from .errors import UsageError
@@ -302,6 +310,7 @@ def simulate_command(
             raw=raw,
             dither=dither,
             vehicle=vehicle,
+            stop_s=stop_seconds,
         )
         truth = simulate(out, config, log_format)
     frames = len(truth["frames"]["stamp_ns"])

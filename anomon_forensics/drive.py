@@ -38,7 +38,14 @@ from .ingest import (
     pick_steering,
     stamp_ns,
 )
-from .ingest.decode import ImageError, camera_grey, scene_detail, steering_value
+from .ingest.decode import (
+    ImageError,
+    camera_grey,
+    scene_detail,
+    speed_field,
+    speed_value,
+    steering_value,
+)
 from .times import parse_time
 
 TimeSource = Literal["header", "log"]
@@ -90,7 +97,9 @@ class FramePlan:
     ``ordinal`` is each frame's position among its topic's messages, used to find it again
     in the second pass. ``steering`` is the command in force at the frame (NaN when none
     is); ``steering_next`` the one in force at the next frame (the paper's u_{t+1}).
-    ``after_gap`` marks frames whose predecessor lies across a gap.
+    ``after_gap`` marks frames whose predecessor lies across a gap. ``speed`` is the vehicle's
+    speed the steering message in force gave (NaN where its type has none, or none is in
+    force); ``standing`` marks the frames where the vehicle stood still.
     """
 
     selection: Selection
@@ -105,10 +114,18 @@ class FramePlan:
     quality: align.DataQuality
     warnings: list[str] = field(default_factory=list)
     streams: Streams | None = None
+    speed: npt.NDArray[np.float64] | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.stamp_ns.size)
+
+    @property
+    def standing(self) -> npt.NDArray[np.bool_]:
+        """``(F,)`` frames where the vehicle stood still (none where no speed is known)."""
+        if self.speed is None:
+            return np.zeros(len(self), dtype=bool)
+        return align.standing_mask(self.speed)
 
     def resampled(self, frame_interval_ns: int | None) -> FramePlan:
         """The same streams at another frame interval, without reading the log again."""
@@ -182,7 +199,8 @@ def build_plan(
     need_camera_decode = time_source == "header"
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
-    command_rows: list[tuple[int, float]] = []
+    command_rows: list[tuple[int, float, float]] = []  # (stamp, steering, speed)
+    speed_at = speed_field(types[steering])
     camera_failures: list[DecodeError] = []
     bad_commands = 0
     for message in reader.messages([camera, steering]):
@@ -205,7 +223,9 @@ def build_plan(
             except KeyError as err:
                 walked, fields = err.args
                 raise FieldPathError(path, walked, message.msgtype, fields) from err
-            command_rows.append((_message_time(decoded, message.log_time_ns, time_source), value))
+            speed = speed_value(decoded, speed_at)
+            stamp = _message_time(decoded, message.log_time_ns, time_source)
+            command_rows.append((stamp, value, speed))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")
     if len(camera_failures) == len(frame_rows):  # not one: the wrong type, not damage
@@ -223,12 +243,15 @@ def build_plan(
 
     command_ns = np.asarray([c[0] for c in command_rows], dtype=np.int64)
     command_values = np.asarray([c[1] for c in command_rows], dtype=np.float64)
+    command_speed = np.asarray([c[2] for c in command_rows], dtype=np.float64)
     quality.command_messages = int(command_ns.size)
     finite = np.isfinite(command_values)
     quality.nonfinite_commands = int(np.sum(~finite))
     command_ns, command_values = command_ns[finite], command_values[finite]
+    command_speed = command_speed[finite]
     order = np.argsort(command_ns, kind="stable")
     command_ns, command_values = command_ns[order], command_values[order]
+    command_speed = command_speed[order]
 
     quality.median_frame_interval_ns = align.median_interval(stamps)
     selection = Selection(
@@ -248,6 +271,7 @@ def build_plan(
         command_values,
         quality,
         list(reader.warnings),
+        command_speed,
     )
     return align_streams(streams, frame_interval_ns, interpolate, max_age_ns)
 
@@ -265,6 +289,8 @@ class Streams:
     command_values: npt.NDArray[np.float64]
     quality: align.DataQuality
     warnings: list[str]
+    #: The speed each command's message gave, ``(C,)`` like ``command_values`` (NaN: none).
+    command_speed: npt.NDArray[np.float64] | None = None
 
 
 def align_streams(
@@ -287,6 +313,10 @@ def align_streams(
     age = max_age_ns if max_age_ns is not None else align.default_max_age(command_ns)
     aligner = align.interpolate_values if interpolate else align.hold_values
     values = aligner(stamps, command_ns, command_values, age)
+    speed = None
+    if streams.command_speed is not None and align.is_speed(streams.command_speed):
+        speed = align.hold_values(stamps, command_ns, streams.command_speed, age)
+        quality.standing_frames = int(align.standing_mask(speed).sum())
     quality.frames = int(stamps.size)
     quality.frames_without_command = int(np.sum(np.isnan(values)))
     return FramePlan(
@@ -303,6 +333,7 @@ def align_streams(
         warnings=list(streams.warnings),
         streams=streams,
         options={"interpolate": interpolate, "max_age_ns": max_age_ns},
+        speed=speed,
     )
 
 

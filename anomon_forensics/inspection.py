@@ -194,4 +194,6 @@ def format_alignment(summary: dict[str, Any]) -> str:
         f"stamps, {quality['frames_without_command']} frames without command, "
         f"{quality['nonfinite_commands']} non-finite commands"
     )
+    if quality.get("standing_frames"):
+        lines.append(f"standing still (not judged): {quality['standing_frames']} frames")
     return "\n".join(lines)

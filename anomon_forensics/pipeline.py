@@ -153,6 +153,9 @@ def analyze_drive(
             timings.update(sum_timings(scored))
         else:
             scores = score_drive(drive, cfam, sfam, options.batch_size, on_batch, timings)
+        # A standing vehicle's camera repeats its scene as a frozen one does, and its commands
+        # move nothing: no monitor judges those frames.
+        scores = {name: s.unscored_at(plan.standing) for name, s in scores.items()}
         warnings = [*drive.warnings, *_damage_warnings(path, plan)]
         analysis = Analysis(path, plan, {}, [], None, warnings, resample, stride, timings)
         interval = analysis.frame_interval_ns

@@ -202,6 +202,7 @@ def test_simulate_command_writes_log_and_truth(tmp_path: Path) -> None:
         ("--size", "big", "--size"),
         ("--environment", "moon", "--environment"),
         ("--dither", "2", "--dither"),
+        ("--stop-s", "40", "--stop-s must be between 0 and half of --seconds"),
         ("--vehicle", "bus", "--vehicle must be one of sedan, van, compact, shuttle"),
     ],
 )

@@ -33,6 +33,18 @@ STEERING_FIELDS: dict[str, str] = {
     "autoware_control_msgs/Control": "lateral.steering_tire_angle",
 }
 
+#: The vehicle's speed inside the steering message, per message type, where it has one: a
+#: vehicle standing still gives the monitors nothing to judge.
+SPEED_FIELDS: dict[str, str] = {
+    "ackermann_msgs/AckermannDriveStamped": "drive.speed",
+    "ackermann_msgs/AckermannDrive": "speed",
+    "geometry_msgs/Twist": "linear.x",
+    "geometry_msgs/TwistStamped": "twist.linear.x",
+    "dbw_mkz_msgs/SteeringReport": "speed",
+    "autoware_auto_control_msgs/AckermannControlCommand": "longitudinal.speed",
+    "autoware_control_msgs/Control": "longitudinal.velocity",
+}
+
 _MISSING = object()
 
 
@@ -43,6 +55,11 @@ def is_image_type(msgtype: str) -> bool:
 
 def default_steering_field(msgtype: str) -> str | None:
     return STEERING_FIELDS.get(normalize_type(msgtype))
+
+
+def speed_field(msgtype: str) -> str | None:
+    """Where a steering message of this type holds the vehicle's speed (None: nowhere)."""
+    return SPEED_FIELDS.get(normalize_type(msgtype))
 
 
 def _child(node: Any, name: str) -> Any:
@@ -310,4 +327,14 @@ def steering_value(message: Any, field: str) -> float:
     try:
         return float(value)
     except (TypeError, ValueError):
+        return float("nan")
+
+
+def speed_value(message: Any, field: str | None) -> float:
+    """The speed at ``field`` as a float; NaN when there is no such field or no number."""
+    if field is None:
+        return float("nan")
+    try:
+        return steering_value(message, field)
+    except KeyError:
         return float("nan")

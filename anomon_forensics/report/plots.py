@@ -116,6 +116,7 @@ def timeline(
     layout: str = "fixed",
     scaled: Sequence[str] = (),
     led: Mapping[str, float] | None = None,
+    standing: npt.NDArray[np.bool_] | None = None,
 ) -> Figure:
     """Steering over time, then each monitor's deviation with its threshold, anomalous frames as
     red dots and the trigger band shaded (paper Fig. 4). ``monitors``: (name, deviation,
@@ -124,7 +125,8 @@ def timeline(
     (start, end, kind) of the faults a truth or labels file records, hatched on every row;
     ``scaled``: the monitors whose deviation is on their command scale
     (``detection.command_scale``); ``led``: those of them whose minimum meets the commands
-    that follow, with how many seconds of them (``detection.command_lead``)."""
+    that follow, with how many seconds of them (``detection.command_lead``); ``standing``:
+    ``(F,)`` frames where the vehicle stood still, shaded grey on every row (not judged)."""
     rows = 1 + len(monitors)
     span = float(t_s[-1] - t_s[0]) if t_s.size else 0.0
     figure = Figure(figsize=(timeline_width_in(span), 1.9 + 1.8 * rows))
@@ -136,6 +138,26 @@ def timeline(
     for start, end in incidents:
         for axis in axes:
             axis.axvspan(start, end, color="orange", alpha=0.15, lw=0)
+    if standing is not None and standing.any():
+        for axis in axes:
+            axis.fill_between(
+                t_s,
+                0,
+                1,
+                where=standing,
+                transform=axis.get_xaxis_transform(),
+                color="grey",
+                alpha=0.18,
+                lw=0,
+            )
+        axes[0].annotate(
+            "standing still: not judged",
+            (float(t_s[np.argmax(standing)]), 1.0),
+            xycoords=("data", "axes fraction"),
+            va="bottom",
+            fontsize=8,
+            color="dimgrey",
+        )
     for start, end, kind in known:
         for axis in axes:
             axis.axvspan(start, end, facecolor="none", edgecolor="grey", hatch="//", lw=0)

@@ -391,7 +391,15 @@ def _timeline(analysis: Analysis, figures: Path) -> None:
     leads = {name.upper(): stored_command_scale(c.model) for name, c in analysis.monitors.items()}
     led = {name: s.lead.seconds for name, s in leads.items() if s is not None and s.lead}
     figure = plots.timeline(
-        analysis.t_s, analysis.plan.steering, rows, spans, cusum, known, scaled=scaled, led=led
+        analysis.t_s,
+        analysis.plan.steering,
+        rows,
+        spans,
+        cusum,
+        known,
+        scaled=scaled,
+        led=led,
+        standing=analysis.plan.standing,
     )
     figure.savefig(figures / "timeline.png", dpi=100)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,21 @@ class MonitorScores:
     @property
     def scored(self) -> npt.NDArray[np.bool_]:
         return np.isfinite(self.deviation)
+
+    def unscored_at(self, frames: npt.NDArray[np.bool_]) -> MonitorScores:
+        """These scores with the ``frames (F,)`` marked left unscored (NaN throughout)."""
+        if not frames.any():
+            return self
+        curves = self.curves.copy()
+        curves[frames] = np.nan
+        return replace(
+            self,
+            curves=curves,
+            best=np.where(frames, np.nan, self.best),
+            deviation=np.where(frames, np.nan, self.deviation),
+            detail=np.where(frames, np.nan, self.detail),
+            camera_detail=np.where(frames, np.nan, self.camera_detail),
+        )
 
 
 def frame_interval(cfam: CfamMonitor | None, sfam: SfamMonitor | None) -> int:

@@ -22,7 +22,7 @@ from .render import CameraConfig, Renderer, random_look
 from .road import Road, RoadConfig, generate_road
 from .scenarios import SCENARIOS, Faults, FaultSet, parse_scenario, place_fault
 from .variants import Variant, variant
-from .vehicle import PurePursuit, VehicleConfig, VehicleState, step
+from .vehicle import BRAKING_M_S2, PurePursuit, VehicleConfig, VehicleState, step
 
 #: Log times start here (2023-11-14T22:13:20Z), so stamps look like a real recording's.
 T0_NS = 1_700_000_000_000_000_000
@@ -91,6 +91,9 @@ class SimConfig:
     #: Largest random offset of the controller's commands while they are dithered (0: no
     #: dither); see ``dither.py``. Recorded and executed alike: nominal for SFAM, not CFAM.
     dither: float = 0.0
+    #: Seconds the vehicle stands still around the drive's middle, braking to a stand first
+    #: and driving on after (0: it never stops). Nominal driving, as at a junction.
+    stop_s: float = 0.0
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -122,6 +125,8 @@ class SimConfig:
             raise UsageError("the image must be at least 16x16")
         if not 0.0 <= self.dither <= 1.0:
             raise UsageError("--dither must be between 0 and 1")
+        if not 0.0 <= self.stop_s <= self.seconds / 2:
+            raise UsageError("--stop-s must be between 0 and half of --seconds")
 
 
 @dataclass
@@ -134,6 +139,24 @@ class FrameTruth:
     curvature: list[float] = field(default_factory=list)
     in_fault: list[bool] = field(default_factory=list)
     fault_kind: list[str] = field(default_factory=list)
+    speed_m_s: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Stop:
+    """A stand of ``seconds`` from the moment the vehicle, braking from ``brake_at_s`` on,
+    first stands still (``seconds`` 0: no stop)."""
+
+    brake_at_s: float
+    seconds: float
+    stood_at_s: float | None = None
+
+    def stopping(self, now: float, speed: float) -> bool:
+        if self.seconds <= 0 or now < self.brake_at_s:
+            return False
+        if self.stood_at_s is None and speed <= 0.0:
+            self.stood_at_s = now
+        return self.stood_at_s is None or now < self.stood_at_s + self.seconds
 
 
 def _apply_sensor_fault(
@@ -366,6 +389,9 @@ def _run(
         return value
 
     dither = Dither(config.dither, config.seconds, config.seed)
+    # Braking from cruising speed first, the stand is centred on the drive's middle.
+    braking_s = vehicle.speed_m_s / BRAKING_M_S2
+    stop = Stop(max(0.0, (config.seconds - config.stop_s) / 2 - braking_s), config.stop_s)
     now = 0.0
     published = 0.0
     executed = 0.0
@@ -375,7 +401,8 @@ def _run(
         t, _, kind = heapq.heappop(events)
         while now < t:
             dt = min(physics_dt, t - now)
-            step(state, executed, dt, vehicle, faults.grip_at(now), disturbance(now))
+            stopping = stop.stopping(now, state.speed)
+            step(state, executed, dt, vehicle, faults.grip_at(now), disturbance(now), stopping)
             now += dt
         s_now, lateral = road.project(state.x, state.y, state.s_hint)
         faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)
@@ -418,3 +445,4 @@ def _run(
         kind = faults.active_kind(t)
         truth.in_fault.append(bool(kind))
         truth.fault_kind.append(kind)
+        truth.speed_m_s.append(state.speed)

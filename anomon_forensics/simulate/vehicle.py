@@ -21,6 +21,10 @@ class VehicleConfig:
     lane_offset_m: float = -1.75
 
 
+#: Deceleration of a vehicle braking to a stand, m/s^2.
+BRAKING_M_S2 = 2.5
+
+
 @dataclass
 class VehicleState:
     x: float
@@ -38,17 +42,24 @@ def step(
     config: VehicleConfig,
     grip: float = 1.0,
     push_m_s: float = 0.0,
+    stopping: bool = False,
 ) -> None:
     """Advance ``state`` by ``dt`` seconds under a steering command in [-1, 1].
 
     The wheels slew toward the commanded angle at most ``steering_rate_rad_s``; ``grip`` below
     1 makes the vehicle turn less than its wheels say (a slippery road); ``push_m_s`` moves it
-    sideways (to its left when positive) without turning it, as a crosswind does.
+    sideways (to its left when positive) without turning it, as a crosswind does, in
+    proportion to its speed (a standing vehicle is not blown along). ``stopping``: it brakes
+    at ``BRAKING_M_S2`` to a stand and stays there.
     """
     target = max(-1.0, min(1.0, command)) * config.max_wheel_angle_rad
     max_change = config.steering_rate_rad_s * dt
     state.wheel_angle += max(-max_change, min(max_change, target - state.wheel_angle))
-    state.speed += config.speed_gain * (config.speed_m_s - state.speed) * dt
+    if stopping:
+        state.speed = max(0.0, state.speed - BRAKING_M_S2 * dt)
+    else:
+        state.speed += config.speed_gain * (config.speed_m_s - state.speed) * dt
+    push_m_s *= min(1.0, state.speed / config.speed_m_s)
     yaw_rate = state.speed * math.tan(state.wheel_angle) * grip / config.wheelbase_m
     state.x += (state.speed * math.cos(state.yaw) - push_m_s * math.sin(state.yaw)) * dt
     state.y += (state.speed * math.sin(state.yaw) + push_m_s * math.cos(state.yaw)) * dt

@@ -89,7 +89,11 @@ def load_frames(
                 images[batch.index] = batch.images
                 detail[batch.index] = batch.detail
                 decoded[batch.index] = True
-            keep = decoded & np.isfinite(plan.steering)
+            # A standing vehicle's frames teach nothing of steering: left out, and the
+            # first frame after a stand starts a new sequence as after a gap.
+            standing = plan.standing
+            keep = decoded & np.isfinite(plan.steering) & ~standing
+            after_gap = plan.after_gap | np.r_[False, standing][: len(plan)]
             parts["images"].append(images[keep])
             parts["camera_detail"].append(detail[keep])
             parts["steering"].append(plan.steering[keep])
@@ -97,7 +101,7 @@ def load_frames(
             parts["stamp_ns"].append(plan.stamp_ns[keep])
             parts["log_index"].append(np.full(int(keep.sum()), index, dtype=np.int64))
             parts["held_back"].append(held_back[keep])
-            parts["after_gap"].append(plan.after_gap[keep])
+            parts["after_gap"].append(after_gap[keep])
             intervals.append(plan.quality.median_frame_interval_ns)
             logs.append(
                 {

@@ -1,0 +1,110 @@
+"""A vehicle standing still: its camera repeats its scene as a frozen camera does, and its
+commands move nothing, so no monitor judges those frames (``align.standing_mask``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SMALL
+from typer.testing import CliRunner
+
+from anomon_forensics import align
+from anomon_forensics.cli import app
+from anomon_forensics.drive import open_drive
+from anomon_forensics.simulate import SimConfig, simulate
+from anomon_forensics.train.data import load_frames
+
+STOP_S = 4.0
+
+
+@pytest.fixture(scope="module")
+def stop_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("stop") / "stop.mcap"
+    simulate(path, SimConfig(seconds=14, seed=44, stop_s=STOP_S, **SMALL))
+    return path
+
+
+def test_the_simulated_vehicle_brakes_stands_and_drives_on(stop_drive: Path) -> None:
+    truth = json.loads(stop_drive.with_name(stop_drive.name + ".truth.json").read_text())
+    speed = np.asarray(truth["frames"]["speed_m_s"])
+    offset = np.asarray(truth["frames"]["lateral_offset_m"])
+    hz = 20.0
+    standing = speed == 0.0
+    assert standing.sum() / hz == pytest.approx(STOP_S, abs=0.25)
+    first, last = np.flatnonzero(standing)[[0, -1]]
+    assert (first + last) / 2 / hz == pytest.approx(14 / 2, abs=0.5)  # around the middle
+    assert speed[0] == pytest.approx(8.0)
+    assert speed[-1] > 4.0  # it drives on after
+    # Standing, the crosswind does not push it along: it stays where it stopped.
+    assert np.ptp(offset[first : last + 1]) < 1e-9
+
+
+def test_the_plan_reads_the_speed_from_the_steering_message(stop_drive: Path) -> None:
+    with open_drive(stop_drive) as drive:
+        plan = drive.plan
+    truth = json.loads(stop_drive.with_name(stop_drive.name + ".truth.json").read_text())
+    assert plan.speed is not None
+    standing_truth = np.asarray(truth["frames"]["speed_m_s"]) < align.STANDING_M_S
+    # The command in force at a frame is at most one command period old.
+    assert abs(int(plan.standing.sum()) - int(standing_truth.sum())) <= 1
+    assert plan.quality.standing_frames == int(plan.standing.sum())
+
+
+def test_a_speed_field_that_never_moves_is_no_speed() -> None:
+    assert not align.is_speed(np.zeros(50))
+    assert not align.is_speed(np.full(50, np.nan))
+    assert not align.is_speed(None)
+    assert align.is_speed(np.r_[np.zeros(10), 1.5])
+    assert align.is_speed(np.r_[-2.0, np.zeros(10)])  # reversing is moving
+    np.testing.assert_array_equal(
+        align.standing_mask(np.array([0.0, 0.05, -0.05, 0.2, np.nan])),
+        [True, True, True, False, False],
+    )
+
+
+def test_training_leaves_the_stand_out_and_starts_again_after_it(stop_drive: Path) -> None:
+    frames = load_frames([stop_drive], (32, 32))
+    with open_drive(stop_drive) as drive:
+        plan = drive.plan
+    assert len(frames.steering) == len(plan) - int(plan.standing.sum())
+    resumed = np.flatnonzero(np.diff(plan.standing.astype(int)) == -1)[0] + 1
+    kept = np.flatnonzero(~plan.standing)
+    assert frames.after_gap[np.searchsorted(kept, resumed)]
+
+
+def test_analyze_judges_no_frame_of_the_stand_and_says_so(
+    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "report"
+    models = ["--cfam", str(tiny_monitors["cfam"]), "--sfam", str(tiny_monitors["sfam"])]
+    result = CliRunner().invoke(app, ["analyze", str(stop_drive), "--out", str(out), *models])
+    assert result.exit_code in (0, 1), result.output
+    with open_drive(stop_drive) as drive:
+        standing = drive.plan.standing
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    assert len(rows) == standing.size
+    for row, still in zip(rows, standing, strict=True):
+        if still:
+            assert row["cfam_deviation"] == row["sfam_deviation"] == row["sensor_score"] == ""
+            assert row["trigger"] in ("0", "False", "false")
+    summary = json.loads((out / "summary.json").read_text())
+    examined = summary["examined"]
+    assert examined["standing_frames"] == int(standing.sum()) > 0
+    assert summary["data_quality"]["standing_frames"] == int(standing.sum())
+    assert examined["camera_frames"] == standing.size - int(standing.sum())
+    assert "standing still, not judged" in examined["text"]
+    for incident in summary["incidents"]:
+        stand_s = np.flatnonzero(standing)[[0, -1]] / 20.0
+        assert incident["end_s"] < stand_s[0] or incident["start_s"] > stand_s[1]
+
+
+def test_inspect_counts_the_stand(stop_drive: Path) -> None:
+    result = CliRunner().invoke(app, ["inspect", str(stop_drive), "--align"])
+    assert result.exit_code == 0, result.output
+    with open_drive(stop_drive) as drive:
+        standing = int(drive.plan.standing.sum())
+    assert f"standing still (not judged): {standing} frames" in result.output
