@@ -79,7 +79,8 @@ def scorer(
             result = analysis.monitors[kind]
             interval = analysis.frame_interval_ns
             steering = analysis.plan.steering
-            beyond = int(beyond_range(steering, record).sum()) * interval / 1e9
+            beyond_at = beyond_range(steering, record, analysis.plan.speed)
+            beyond = int(beyond_at.sum()) * interval / 1e9
             return Scored(
                 result.deviation,
                 result.curves,

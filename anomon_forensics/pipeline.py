@@ -165,9 +165,9 @@ def analyze_drive(
         }
         analysis.sensor = sensor_channel(scores, detection, interval, stride)
         analysis.incidents = find_incidents(analysis.channels(), plan.stamp_ns)
-        mark_incidents(analysis.incidents, analysis.monitors, plan.steering)
+        mark_incidents(analysis.incidents, analysis.monitors, plan.steering, plan.speed)
         analysis.warnings.extend(
-            coverage_warnings(path, analysis.monitors, plan.steering, interval)
+            coverage_warnings(path, analysis.monitors, plan.steering, interval, plan.speed)
         )
         first = int(plan.stamp_ns[0]) if len(plan) else 0
         analysis.known_faults, analysis.known_faults_source = _known_faults(path, first)

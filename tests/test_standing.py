@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from anomon_forensics import align
 from anomon_forensics.cli import app
+from anomon_forensics.detection import coverage
 from anomon_forensics.drive import open_drive
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.data import load_frames
@@ -108,3 +109,50 @@ def test_inspect_counts_the_stand(stop_drive: Path) -> None:
     with open_drive(stop_drive) as drive:
         standing = int(drive.plan.standing.sum())
     assert f"standing still (not judged): {standing} frames" in result.output
+
+
+def test_a_model_knows_the_speeds_it_was_trained_at(tiny_monitors: dict[str, Path]) -> None:
+    import torch
+
+    for kind in ("cfam", "sfam"):
+        record = torch.load(tiny_monitors[kind], weights_only=True)
+        # The simulator's vehicle cruises at a constant 8 m/s.
+        assert record["speed"] == {"low": pytest.approx(8.0), "high": pytest.approx(8.0)}
+
+
+def test_driving_slower_or_faster_than_trained_is_beyond_the_range() -> None:
+    record = {
+        "steering": {"low": -1.0, "high": 1.0, "grid_size": 21},
+        "speed": {"low": 8.0, "high": 8.0},
+    }
+    speed = np.array([8.0, 7.5, 7.0, 9.0, -9.0, 0.0, np.nan])
+    np.testing.assert_array_equal(
+        coverage.beyond_speed(speed, record), [False, False, True, True, True, False, False]
+    )
+    steering = np.zeros(speed.size)
+    np.testing.assert_array_equal(
+        coverage.beyond_range(steering, record, speed), coverage.beyond_speed(speed, record)
+    )
+    # A model file that does not know its speeds marks none.
+    del record["speed"]
+    assert not coverage.beyond_range(steering, record, speed).any()
+
+
+def test_analyze_marks_the_braking_as_slower_than_trained(
+    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "report"
+    models = ["--cfam", str(tiny_monitors["cfam"]), "--sfam", str(tiny_monitors["sfam"])]
+    result = CliRunner().invoke(app, ["analyze", str(stop_drive), "--out", str(out), *models])
+    assert result.exit_code in (0, 1), result.output
+    assert "go slower or faster than the CFAM model was trained at (7.2 .. 8.8 m/s)" in (
+        result.stderr
+    )
+    with open_drive(stop_drive) as drive:
+        plan = drive.plan
+    assert plan.speed is not None
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    flagged = np.array([row["cfam_beyond_range"] == "1" for row in rows])
+    slow = (np.abs(plan.speed) < 7.2) & ~plan.standing
+    np.testing.assert_array_equal(flagged, slow)
+    assert slow.sum() > 20  # braking from 8 m/s at 2.5 m/s^2 and starting again take seconds

@@ -195,7 +195,7 @@ def channel_scores(analysis: Analysis) -> dict[str, ChannelScores]:
     for name, channel in channels.items():
         beyond = None
         if isinstance(channel, DeviationChannel):
-            beyond = beyond_range(analysis.plan.steering, channel.model)
+            beyond = beyond_range(analysis.plan.steering, channel.model, analysis.plan.speed)
         out[name] = replace(ChannelScores.of_channel(channel), beyond=beyond)
         if name in again:
             out[name + KOFN_SUFFIX] = replace(ChannelScores.of_channel(again[name]), beyond=beyond)

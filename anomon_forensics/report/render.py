@@ -252,7 +252,7 @@ def write_frames_csv(analysis: Analysis, target: Path) -> None:
     columns["log_time_ns"] = plan.log_ns  # the recorder's time, to find the frame in the log
     for name in ("cfam", "sfam"):
         result = analysis.monitors.get(name)
-        beyond = None if result is None else beyond_range(plan.steering, result.model)
+        beyond = None if result is None else beyond_range(plan.steering, result.model, plan.speed)
         columns[f"{name}_beyond_range"] = 0 if beyond is None else beyond.astype(int)
     for name in ("cfam", "sfam"):  # what each threshold applies to (CFAM's on its command scale)
         found = analysis.monitors.get(name)

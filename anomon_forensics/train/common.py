@@ -66,12 +66,23 @@ def common_fields(
     return {
         "tool_version": __version__,
         "steering": {**steering, "field": frames.logs[0]["steering_field"]},
+        **speed_range(frames),
         "image_size": image_size,
         "frame_interval_ns": frame_interval_ns,
         **legacy_fields(detection),
         "detection": detection,
         "provenance": {"logs": frames.logs, "options": asdict(options)},
     }
+
+
+def speed_range(frames: FrameSet) -> dict[str, Any]:
+    """``{"speed": {"low", "high"}}``: the slowest and fastest the training drives went, m/s
+    (nothing where their logs give no speed); ``detection.coverage`` reads it."""
+    speed = frames.speed
+    if speed is None or not np.isfinite(speed).any():
+        return {}
+    moving = np.abs(speed[np.isfinite(speed)])
+    return {"speed": {"low": float(moving.min()), "high": float(moving.max())}}
 
 
 def model_payload(

@@ -36,6 +36,8 @@ class FrameSet:
     after_gap: npt.NDArray[np.bool_]
     frame_interval_ns: int
     logs: list[dict[str, Any]]
+    #: ``(F,)`` the vehicle's speed at each frame (NaN where its log gives none).
+    speed: npt.NDArray[np.float64] | None = None
 
     def __len__(self) -> int:
         return int(self.steering.size)
@@ -69,6 +71,7 @@ def load_frames(
             "log_index",
             "held_back",
             "after_gap",
+            "speed",
         )
     }
     intervals = []
@@ -102,6 +105,8 @@ def load_frames(
             parts["log_index"].append(np.full(int(keep.sum()), index, dtype=np.int64))
             parts["held_back"].append(held_back[keep])
             parts["after_gap"].append(after_gap[keep])
+            speed = plan.speed if plan.speed is not None else np.full(len(plan), np.nan)
+            parts["speed"].append(speed[keep])
             intervals.append(plan.quality.median_frame_interval_ns)
             logs.append(
                 {
@@ -124,6 +129,7 @@ def load_frames(
         after_gap=np.concatenate(parts["after_gap"]),
         frame_interval_ns=int(np.median(intervals)),
         logs=logs,
+        speed=np.concatenate(parts["speed"]),
     )
     if (~frames.held_back).sum() < 8 or frames.held_back.sum() < 4:
         raise UsageError(f"too few frames with a steering command to train on ({len(frames)})")
