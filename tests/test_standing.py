@@ -77,13 +77,22 @@ def test_training_leaves_the_stand_out_and_starts_again_after_it(stop_drive: Pat
     assert frames.after_gap[np.searchsorted(kept, resumed)]
 
 
-def test_analyze_judges_no_frame_of_the_stand_and_says_so(
-    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "report"
+@pytest.fixture(scope="module")
+def stop_report(
+    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, str]:
+    """The stop drive analysed with the tiny monitors: the report folder and stderr."""
+    out = tmp_path_factory.mktemp("stop_report") / "report"
     models = ["--cfam", str(tiny_monitors["cfam"]), "--sfam", str(tiny_monitors["sfam"])]
     result = CliRunner().invoke(app, ["analyze", str(stop_drive), "--out", str(out), *models])
     assert result.exit_code in (0, 1), result.output
+    return out, result.stderr
+
+
+def test_analyze_judges_no_frame_of_the_stand_and_says_so(
+    stop_report: tuple[Path, str], stop_drive: Path
+) -> None:
+    out = stop_report[0]
     with open_drive(stop_drive) as drive:
         standing = drive.plan.standing
     rows = list(csv.DictReader((out / "frames.csv").open()))
@@ -139,15 +148,10 @@ def test_driving_slower_or_faster_than_trained_is_beyond_the_range() -> None:
 
 
 def test_analyze_marks_the_braking_as_slower_than_trained(
-    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
+    stop_report: tuple[Path, str], stop_drive: Path
 ) -> None:
-    out = tmp_path / "report"
-    models = ["--cfam", str(tiny_monitors["cfam"]), "--sfam", str(tiny_monitors["sfam"])]
-    result = CliRunner().invoke(app, ["analyze", str(stop_drive), "--out", str(out), *models])
-    assert result.exit_code in (0, 1), result.output
-    assert "go slower or faster than the CFAM model was trained at (7.2 .. 8.8 m/s)" in (
-        result.stderr
-    )
+    out, stderr = stop_report
+    assert "go slower or faster than the CFAM model was trained at (7.2 .. 8.8 m/s)" in stderr
     with open_drive(stop_drive) as drive:
         plan = drive.plan
     assert plan.speed is not None
