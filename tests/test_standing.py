@@ -160,3 +160,21 @@ def test_analyze_marks_the_braking_as_slower_than_trained(
     slow = (np.abs(plan.speed) < 7.2) & ~plan.standing
     np.testing.assert_array_equal(flagged, slow)
     assert slow.sum() > 20  # braking from 8 m/s at 2.5 m/s^2 and starting again take seconds
+
+
+def test_evaluate_counts_only_the_driving_as_nominal_hours(
+    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "evaluation"
+    result = CliRunner().invoke(
+        app, ["evaluate", str(stop_drive), "--out", str(out), "--cfam", str(tiny_monitors["cfam"])]
+    )
+    assert result.exit_code == 0, result.output
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    with open_drive(stop_drive) as drive:
+        plan = drive.plan
+    span_s = (plan.stamp_ns[-1] - plan.stamp_ns[0]) / 1e9
+    stand_s = plan.standing.sum() * plan.quality.median_frame_interval_ns / 1e9
+    row = next(r for r in evaluation["nominal"] if r["monitor"] == "cfam")
+    assert row["hours"] == pytest.approx((span_s - stand_s) / 3600, abs=1e-4)
+    assert stand_s > 3.5

@@ -84,12 +84,16 @@ class ScoredDrive:
     #: The analysis's incidents (every channel's alarms merged, as the report shows them), as
     #: ``(first, last)`` frame indices.
     incidents: list[tuple[int, int]] = field(default_factory=list)
+    #: Seconds of the drive the vehicle stood still: no channel judges them, and they are
+    #: no driving for a rate of false alarms per hour.
+    standing_s: float = 0.0
 
     @property
     def seconds(self) -> float:
+        """The driving the drive holds: its span, less the time the vehicle stood."""
         if self.stamp_ns.size < 2:
             return 0.0
-        return float(self.stamp_ns[-1] - self.stamp_ns[0]) / 1e9
+        return max(0.0, float(self.stamp_ns[-1] - self.stamp_ns[0]) / 1e9 - self.standing_s)
 
     def in_window(self, fault: dict[str, Any]) -> npt.NDArray[np.bool_]:
         return (self.stamp_ns >= int(fault["start_ns"])) & (self.stamp_ns < int(fault["end_ns"]))
@@ -172,7 +176,9 @@ def evaluate_drives(
         else:
             assert truth is not None
             faults, scenario = list(truth["fault_intervals"]), str(truth["scenario"])
-        drive = ScoredDrive(log, scenario, faults, stamps)
+        standing = analysis.plan.standing
+        standing_s = int(standing.sum()) * analysis.frame_interval_ns / 1e9
+        drive = ScoredDrive(log, scenario, faults, stamps, standing_s=standing_s)
         drive.scores.update(channel_scores(analysis))
         drive.incidents = [(i.start_index, i.end_index) for i in analysis.incidents]
         for baseline in baselines:
@@ -180,7 +186,9 @@ def evaluate_drives(
             rule = trigger(baseline, "deviation", options.detection.trigger)
             assert rule is not None  # every model file has a deviation rule
             rule = rule.at_interval(analysis.frame_interval_ns)
-            drive.scores[baseline.name] = ChannelScores.of(_on_frames(stamps, at, values), rule)
+            # The baselines judge what the monitors judge: no frame of a stand.
+            placed = np.where(standing, np.nan, _on_frames(stamps, at, values))
+            drive.scores[baseline.name] = ChannelScores.of(placed, rule)
         drives.append(drive)
         echo(f"[{number}/{len(with_truth)}] {log.name}: {drive.scenario}, {stamps.size} frames")
     monitors = list(drives[0].scores) if drives else []
