@@ -62,6 +62,15 @@ SteeringField = Annotated[
         help="Dotted field path into the steering message, e.g. drive.steering_angle.",
     ),
 ]
+SpeedField = Annotated[
+    str | None,
+    typer.Option(
+        "--speed-field",
+        help="Dotted field path of the vehicle's speed in the steering message (default: by "
+        "its type, e.g. drive.speed); frames where it stands still are not judged. 'none': "
+        "read no speed.",
+    ),
+]
 TimeSourceOption = Annotated[
     str,
     typer.Option(
@@ -149,6 +158,7 @@ def inspect_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
     scan: Annotated[
         bool,
@@ -178,7 +188,13 @@ def inspect_command(
         aligned = (
             alignment_summary(
                 log,
-                _drive_options(camera_topic, steering_topic, steering_field, time_source),
+                _drive_options(
+                    camera_topic,
+                    steering_topic,
+                    steering_field,
+                    time_source,
+                    speed_field=speed_field,
+                ),
             )
             if align
             else None
@@ -428,6 +444,7 @@ def train_cfam_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train CFAM (the controller-focused monitor) and calibrate its threshold."""
@@ -457,7 +474,13 @@ def train_cfam_command(
                 logs,
                 out,
                 options,
-                _drive_options(camera_topic, steering_topic, steering_field, time_source),
+                _drive_options(
+                    camera_topic,
+                    steering_topic,
+                    steering_field,
+                    time_source,
+                    speed_field=speed_field,
+                ),
             )
         except ValueError as err:  # option values the model code refuses
             from .errors import UsageError
@@ -558,6 +581,7 @@ def train_sfam_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train SFAM (the system-focused monitor) in two stages and calibrate its threshold."""
@@ -595,7 +619,13 @@ def train_sfam_command(
                 logs,
                 out,
                 options,
-                _drive_options(camera_topic, steering_topic, steering_field, time_source),
+                _drive_options(
+                    camera_topic,
+                    steering_topic,
+                    steering_field,
+                    time_source,
+                    speed_field=speed_field,
+                ),
             )
         except ValueError as err:
             raise UsageError(str(err)) from None
@@ -618,11 +648,14 @@ def _drive_options(
     time_source: str,
     start: str | None = None,
     end: str | None = None,
+    speed_field: str | None = None,
 ) -> DriveOptions:
     """The drive options of every command that reads logs, built once and passed whole."""
     from .drive import DriveOptions
 
-    return DriveOptions(camera_topic, steering_topic, steering_field, time_source, start, end)
+    return DriveOptions(
+        camera_topic, steering_topic, steering_field, time_source, start, end, speed_field
+    )
 
 
 @train_app.command("regressor")
@@ -638,6 +671,7 @@ def train_regressor_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train the steering-regressor baseline (CFAM's rival) for ``evaluate``."""
@@ -656,7 +690,9 @@ def train_regressor_command(
             logs,
             out,
             options,
-            _drive_options(camera_topic, steering_topic, steering_field, time_source),
+            _drive_options(
+                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+            ),
         )
     history = payload["provenance"]["history"]
     _echo(
@@ -678,6 +714,7 @@ def train_motion_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Fit the image-motion baseline (SFAM's rival) for ``evaluate``."""
@@ -691,7 +728,9 @@ def train_motion_command(
             logs,
             out,
             options,
-            _drive_options(camera_topic, steering_topic, steering_field, time_source),
+            _drive_options(
+                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+            ),
         )
     _echo(
         f"wrote {out}: image-motion baseline u = {payload['slope']:.4f} * shift + "
@@ -713,6 +752,7 @@ def calibrate_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Set a monitor's threshold and k-of-n window again on separate nominal drives."""
@@ -727,7 +767,9 @@ def calibrate_command(
             false_alarms_per_hour=false_alarms_per_hour,
             window=window,
             device=device,
-            drive=_drive_options(camera_topic, steering_topic, steering_field, time_source),
+            drive=_drive_options(
+                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+            ),
             echo=lambda line: _echo(line, err=True),
         )
     minutes = record["calibration"]["minutes"]
@@ -848,6 +890,7 @@ def analyze_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
     start: Annotated[
         str | None,
@@ -942,7 +985,7 @@ def analyze_command(
             sensor_threshold=sensor_threshold,
             trigger=trigger,
             drive=_drive_options(
-                camera_topic, steering_topic, steering_field, time_source, start, end
+                camera_topic, steering_topic, steering_field, time_source, start, end, speed_field
             ),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: _info(line, err=as_json),
@@ -1008,6 +1051,7 @@ def evaluate_command(
     camera_topic: CameraTopic = None,
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
+    speed_field: SpeedField = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Measure detection against the simulator's truth: frame AUROC, event recall, latency
@@ -1030,7 +1074,9 @@ def evaluate_command(
             if path is not None
         ]
         options = AnalyzeOptions(
-            _drive_options(camera_topic, steering_topic, steering_field, time_source),
+            _drive_options(
+                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+            ),
         )
         evaluation = evaluate_drives(
             drives, cfam, sfam, baselines, options, echo=lambda line: _echo(line, err=True)

@@ -42,13 +42,15 @@ from .ingest.decode import (
     ImageError,
     camera_grey,
     scene_detail,
-    speed_field,
     speed_value,
     steering_value,
 )
+from .ingest.decode import speed_field as default_speed_field
 from .times import parse_time
 
 TimeSource = Literal["header", "log"]
+#: ``--speed-field none``: read no speed, judge every frame.
+NO_SPEED = "none"
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,9 @@ class DriveOptions:
     #: to the end.
     start: str | None = None
     end: str | None = None
+    #: Dotted path of the vehicle's speed inside the steering message (None: by its type,
+    #: ``ingest.decode.SPEED_FIELDS``; ``"none"``: no speed is read, every frame is judged).
+    speed_field: str | None = None
 
     def as_kwargs(self) -> dict[str, Any]:
         return {
@@ -75,6 +80,7 @@ class DriveOptions:
             "time_source": self.time_source,
             "start": self.start,
             "end": self.end,
+            "speed_field": self.speed_field,
         }
 
 
@@ -187,9 +193,11 @@ def build_plan(
     max_age_ns: int | None = None,
     start: str | None = None,
     end: str | None = None,
+    speed_field: str | None = None,
 ) -> FramePlan:
     """First pass: pick the topics, read stamps and commands, align them (DESIGN.md 6).
-    ``start``/``end`` keep only the camera frames in that span of the log."""
+    ``start``/``end`` keep only the camera frames in that span of the log; ``speed_field``
+    (:class:`DriveOptions`) where the steering message holds the vehicle's speed."""
     if time_source not in ("header", "log"):
         raise UsageError(f"--time-source must be 'header' or 'log', not {time_source!r}")
     path = reader.path
@@ -200,7 +208,9 @@ def build_plan(
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
     command_rows: list[tuple[int, float, float]] = []  # (stamp, steering, speed)
-    speed_at = speed_field(types[steering])
+    speed_at = default_speed_field(types[steering]) if speed_field is None else speed_field
+    if speed_at == NO_SPEED:
+        speed_at = None
     camera_failures: list[DecodeError] = []
     bad_commands = 0
     for message in reader.messages([camera, steering]):
@@ -223,7 +233,11 @@ def build_plan(
             except KeyError as err:
                 walked, fields = err.args
                 raise FieldPathError(path, walked, message.msgtype, fields) from err
-            speed = speed_value(decoded, speed_at)
+            try:  # a field the type should have may be absent; one the user named may not
+                speed = speed_value(decoded, speed_at, strict=speed_field is not None)
+            except KeyError as err:
+                walked, fields = err.args
+                raise FieldPathError(path, walked, message.msgtype, fields) from err
             stamp = _message_time(decoded, message.log_time_ns, time_source)
             command_rows.append((stamp, value, speed))
     if not frame_rows:

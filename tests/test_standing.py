@@ -178,3 +178,23 @@ def test_evaluate_counts_only_the_driving_as_nominal_hours(
     row = next(r for r in evaluation["nominal"] if r["monitor"] == "cfam")
     assert row["hours"] == pytest.approx((span_s - stand_s) / 3600, abs=1e-4)
     assert stand_s > 3.5
+
+
+def test_speed_field_none_judges_every_frame_and_a_missing_one_is_refused(
+    tiny_monitors: dict[str, Path], stop_drive: Path, tmp_path: Path
+) -> None:
+    models = ["--cfam", str(tiny_monitors["cfam"])]
+    out = tmp_path / "all"
+    args = ["analyze", str(stop_drive), "--out", str(out), *models, "--speed-field", "none"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code in (0, 1), result.output
+    examined = json.loads((out / "summary.json").read_text())["examined"]
+    assert examined["standing_frames"] == 0
+    assert examined["scored_frames"] == examined["camera_frames"] > 0
+    missing = tmp_path / "missing"
+    args = ["analyze", str(stop_drive), "--out", str(missing), *models]
+    result = CliRunner().invoke(app, [*args, "--speed-field", "drive.velocity"])
+    assert result.exit_code == 2
+    assert "drive.velocity" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not missing.exists()

@@ -330,11 +330,15 @@ def steering_value(message: Any, field: str) -> float:
         return float("nan")
 
 
-def speed_value(message: Any, field: str | None) -> float:
-    """The speed at ``field`` as a float; NaN when there is no such field or no number."""
+def speed_value(message: Any, field: str | None, strict: bool = False) -> float:
+    """The speed at ``field`` as a float; NaN when there is no field or no number. A field
+    the message lacks is NaN too, or with ``strict`` (a field the user named) a ``KeyError``
+    as :func:`get_field` raises."""
     if field is None:
         return float("nan")
     try:
         return steering_value(message, field)
     except KeyError:
+        if strict:
+            raise
         return float("nan")
