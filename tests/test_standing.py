@@ -198,3 +198,13 @@ def test_speed_field_none_judges_every_frame_and_a_missing_one_is_refused(
     assert "drive.velocity" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not missing.exists()
+
+
+def test_a_few_frames_braking_do_not_widen_the_trained_speeds() -> None:
+    from anomon_forensics.train.common import speed_range
+    from anomon_forensics.train.data import FrameSet
+
+    speed = np.r_[np.full(96, 8.0), np.linspace(6.0, 0.5, 4)]  # 4 % of them braking
+    frames = FrameSet(*(np.zeros(speed.size) for _ in range(8)), 50_000_000, [], speed=speed)
+    assert speed_range(frames) == {"speed": {"low": pytest.approx(8.0), "high": 8.0}}
+    assert speed_range(FrameSet(*(np.zeros(3) for _ in range(8)), 50_000_000, [])) == {}

@@ -55,8 +55,8 @@ def beyond_range(
 
 
 def trained_speed(record: Mapping[str, Any]) -> tuple[float, float] | None:
-    """The slowest and fastest the training drives went, less and more the margin (None: the
-    model file does not say)."""
+    """The speeds the model's training frames went at (its ``speed``), widened by the margin
+    either way (None: the model file does not say)."""
     speed = record.get("speed")
     if not isinstance(speed, Mapping):
         return None

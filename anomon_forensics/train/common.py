@@ -75,14 +75,21 @@ def common_fields(
     }
 
 
+#: The share of training frames either side of the speed range a model keeps: a few frames
+#: braking to a stand do not make a monitor one trained at every speed down to walking pace.
+SPEED_TAIL = 0.05
+
+
 def speed_range(frames: FrameSet) -> dict[str, Any]:
-    """``{"speed": {"low", "high"}}``: the slowest and fastest the training drives went, m/s
-    (nothing where their logs give no speed); ``detection.coverage`` reads it."""
+    """``{"speed": {"low", "high"}}``: the speeds the training frames went at, m/s, from
+    their :data:`SPEED_TAIL` to their ``1 - SPEED_TAIL`` quantile (nothing where their logs
+    give no speed); ``detection.coverage`` reads it."""
     speed = frames.speed
     if speed is None or not np.isfinite(speed).any():
         return {}
     moving = np.abs(speed[np.isfinite(speed)])
-    return {"speed": {"low": float(moving.min()), "high": float(moving.max())}}
+    low, high = np.quantile(moving, [SPEED_TAIL, 1.0 - SPEED_TAIL])
+    return {"speed": {"low": float(low), "high": float(high)}}
 
 
 def model_payload(
