@@ -71,6 +71,14 @@ SpeedField = Annotated[
         "read no speed.",
     ),
 ]
+SpeedTopic = Annotated[
+    str | None,
+    typer.Option(
+        "--speed-topic",
+        help="A topic of its own with the vehicle's speed (odometry, a speed report; default: "
+        "the steering message's); --speed-field is then the field inside it.",
+    ),
+]
 TimeSourceOption = Annotated[
     str,
     typer.Option(
@@ -159,6 +167,7 @@ def inspect_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
     scan: Annotated[
         bool,
@@ -194,6 +203,7 @@ def inspect_command(
                     steering_field,
                     time_source,
                     speed_field=speed_field,
+                    speed_topic=speed_topic,
                 ),
             )
             if align
@@ -445,6 +455,7 @@ def train_cfam_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train CFAM (the controller-focused monitor) and calibrate its threshold."""
@@ -480,6 +491,7 @@ def train_cfam_command(
                     steering_field,
                     time_source,
                     speed_field=speed_field,
+                    speed_topic=speed_topic,
                 ),
             )
         except ValueError as err:  # option values the model code refuses
@@ -582,6 +594,7 @@ def train_sfam_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train SFAM (the system-focused monitor) in two stages and calibrate its threshold."""
@@ -625,6 +638,7 @@ def train_sfam_command(
                     steering_field,
                     time_source,
                     speed_field=speed_field,
+                    speed_topic=speed_topic,
                 ),
             )
         except ValueError as err:
@@ -649,12 +663,20 @@ def _drive_options(
     start: str | None = None,
     end: str | None = None,
     speed_field: str | None = None,
+    speed_topic: str | None = None,
 ) -> DriveOptions:
     """The drive options of every command that reads logs, built once and passed whole."""
     from .drive import DriveOptions
 
     return DriveOptions(
-        camera_topic, steering_topic, steering_field, time_source, start, end, speed_field
+        camera_topic,
+        steering_topic,
+        steering_field,
+        time_source,
+        start,
+        end,
+        speed_field,
+        speed_topic,
     )
 
 
@@ -672,6 +694,7 @@ def train_regressor_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Train the steering-regressor baseline (CFAM's rival) for ``evaluate``."""
@@ -691,7 +714,12 @@ def train_regressor_command(
             out,
             options,
             _drive_options(
-                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+                camera_topic,
+                steering_topic,
+                steering_field,
+                time_source,
+                speed_field=speed_field,
+                speed_topic=speed_topic,
             ),
         )
     history = payload["provenance"]["history"]
@@ -715,6 +743,7 @@ def train_motion_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Fit the image-motion baseline (SFAM's rival) for ``evaluate``."""
@@ -729,7 +758,12 @@ def train_motion_command(
             out,
             options,
             _drive_options(
-                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+                camera_topic,
+                steering_topic,
+                steering_field,
+                time_source,
+                speed_field=speed_field,
+                speed_topic=speed_topic,
             ),
         )
     _echo(
@@ -753,6 +787,7 @@ def calibrate_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Set a monitor's threshold and k-of-n window again on separate nominal drives."""
@@ -768,7 +803,12 @@ def calibrate_command(
             window=window,
             device=device,
             drive=_drive_options(
-                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+                camera_topic,
+                steering_topic,
+                steering_field,
+                time_source,
+                speed_field=speed_field,
+                speed_topic=speed_topic,
             ),
             echo=lambda line: _echo(line, err=True),
         )
@@ -891,6 +931,7 @@ def analyze_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
     start: Annotated[
         str | None,
@@ -985,7 +1026,14 @@ def analyze_command(
             sensor_threshold=sensor_threshold,
             trigger=trigger,
             drive=_drive_options(
-                camera_topic, steering_topic, steering_field, time_source, start, end, speed_field
+                camera_topic,
+                steering_topic,
+                steering_field,
+                time_source,
+                start,
+                end,
+                speed_field,
+                speed_topic,
             ),
             command=" ".join(["anomon-forensics", *sys.argv[1:]]),
             echo=lambda line: _info(line, err=as_json),
@@ -1052,6 +1100,7 @@ def evaluate_command(
     steering_topic: SteeringTopic = None,
     steering_field: SteeringField = None,
     speed_field: SpeedField = None,
+    speed_topic: SpeedTopic = None,
     time_source: TimeSourceOption = "header",
 ) -> None:
     """Measure detection against the simulator's truth: frame AUROC, event recall, latency
@@ -1075,7 +1124,12 @@ def evaluate_command(
         ]
         options = AnalyzeOptions(
             _drive_options(
-                camera_topic, steering_topic, steering_field, time_source, speed_field=speed_field
+                camera_topic,
+                steering_topic,
+                steering_field,
+                time_source,
+                speed_field=speed_field,
+                speed_topic=speed_topic,
             ),
         )
         evaluation = evaluate_drives(

@@ -18,7 +18,7 @@ Example::
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import align
-from .errors import DecodeError, FieldPathError, LogOpenError, UsageError
+from .errors import DecodeError, FieldPathError, LogOpenError, UnknownTopicError, UsageError
 from .ingest import (
     ImageDecoder,
     LogReader,
@@ -71,6 +71,9 @@ class DriveOptions:
     #: Dotted path of the vehicle's speed inside the steering message (None: by its type,
     #: ``ingest.decode.SPEED_FIELDS``; ``"none"``: no speed is read, every frame is judged).
     speed_field: str | None = None
+    #: A topic of its own that gives the vehicle's speed (odometry, a speed report); None: the
+    #: steering message's. ``speed_field`` then is the field inside it.
+    speed_topic: str | None = None
 
     def as_kwargs(self) -> dict[str, Any]:
         return {
@@ -81,6 +84,7 @@ class DriveOptions:
             "start": self.start,
             "end": self.end,
             "speed_field": self.speed_field,
+            "speed_topic": self.speed_topic,
         }
 
 
@@ -164,6 +168,39 @@ def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> in
     return log_time_ns
 
 
+def _speed_source(
+    path: Path,
+    types: Mapping[str, str],
+    steering: str,
+    speed_topic: str | None,
+    speed_field: str | None,
+) -> tuple[str | None, str | None]:
+    """The topic and field the vehicle's speed is read from: ``speed_topic`` (its type's
+    field unless ``speed_field`` names one), else the steering message's; ``(None, None)``
+    with ``--speed-field none`` or where nothing gives it."""
+    if speed_field == NO_SPEED:
+        return None, None
+    if speed_topic is None:
+        return steering, speed_field or default_speed_field(types[steering])
+    chosen = speed_field or default_speed_field(types[speed_topic], own_topic=True)
+    if chosen is None:
+        raise UsageError(
+            f"{path}: {speed_topic} ({types[speed_topic]}) has no known speed field; "
+            "give one with --speed-field"
+        )
+    return speed_topic, chosen
+
+
+def _speed_in(path: Path, msgtype: str, message: Any, field: str | None, named: bool) -> float:
+    """The speed at ``field`` of ``message``; a ``named`` field (the user's, or a speed
+    topic's) that the message lacks is refused, another is NaN."""
+    try:
+        return speed_value(message, field, strict=named)
+    except KeyError as err:
+        walked, fields = err.args
+        raise FieldPathError(path, walked, msgtype, fields) from err
+
+
 def _in_span(
     path: Path, rows: list[tuple[int, int, int]], start: str | None, end: str | None
 ) -> list[tuple[int, int, int]]:
@@ -194,26 +231,34 @@ def build_plan(
     start: str | None = None,
     end: str | None = None,
     speed_field: str | None = None,
+    speed_topic: str | None = None,
 ) -> FramePlan:
     """First pass: pick the topics, read stamps and commands, align them (DESIGN.md 6).
     ``start``/``end`` keep only the camera frames in that span of the log; ``speed_field``
-    (:class:`DriveOptions`) where the steering message holds the vehicle's speed."""
+    and ``speed_topic`` (:class:`DriveOptions`) where the vehicle's speed is."""
     if time_source not in ("header", "log"):
         raise UsageError(f"--time-source must be 'header' or 'log', not {time_source!r}")
     path = reader.path
     types = reader.topic_types()
     camera = pick_camera(path, types, camera_topic)
-    steering, field_path = pick_steering(path, types, steering_topic, steering_field)
+    if speed_topic is not None and speed_topic not in types:
+        raise UnknownTopicError(path, speed_topic, sorted(types))
+    # A speed topic of a steering-like type (std_msgs/Float64) is no candidate for steering.
+    candidates = types if steering_topic else {t: m for t, m in types.items() if t != speed_topic}
+    steering, field_path = pick_steering(path, candidates, steering_topic, steering_field)
     need_camera_decode = time_source == "header"
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
     command_rows: list[tuple[int, float, float]] = []  # (stamp, steering, speed)
-    speed_at = default_speed_field(types[steering]) if speed_field is None else speed_field
-    if speed_at == NO_SPEED:
-        speed_at = None
+    speed_source = _speed_source(path, types, steering, speed_topic, speed_field)
+    speed_at = speed_source[1] if speed_source[0] == steering else None
+    speed_rows: list[tuple[int, float]] = []
     camera_failures: list[DecodeError] = []
     bad_commands = 0
-    for message in reader.messages([camera, steering]):
+    topics = [camera, steering]
+    if speed_source[0] not in (None, steering):
+        topics.append(str(speed_source[0]))
+    for message in reader.messages(topics):
         if message.topic == camera:
             t = message.log_time_ns
             if need_camera_decode:
@@ -233,13 +278,16 @@ def build_plan(
             except KeyError as err:
                 walked, fields = err.args
                 raise FieldPathError(path, walked, message.msgtype, fields) from err
-            try:  # a field the type should have may be absent; one the user named may not
-                speed = speed_value(decoded, speed_at, strict=speed_field is not None)
-            except KeyError as err:
-                walked, fields = err.args
-                raise FieldPathError(path, walked, message.msgtype, fields) from err
+            speed = _speed_in(path, message.msgtype, decoded, speed_at, speed_field is not None)
             stamp = _message_time(decoded, message.log_time_ns, time_source)
             command_rows.append((stamp, value, speed))
+        elif message.topic == speed_source[0]:
+            try:
+                decoded = reader.decode(message)
+            except DecodeError:  # a damaged speed message: the one before holds
+                continue
+            speed = _speed_in(path, message.msgtype, decoded, speed_source[1], True)
+            speed_rows.append((_message_time(decoded, message.log_time_ns, time_source), speed))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")
     if len(camera_failures) == len(frame_rows):  # not one: the wrong type, not damage
@@ -266,6 +314,12 @@ def build_plan(
     order = np.argsort(command_ns, kind="stable")
     command_ns, command_values = command_ns[order], command_values[order]
     command_speed = command_speed[order]
+    if speed_source[0] not in (None, steering):  # the speed topic's own stream
+        rows = sorted(speed_rows, key=lambda row: row[0])
+        speed_ns = np.asarray([r[0] for r in rows], dtype=np.int64)
+        speed_values = np.asarray([r[1] for r in rows], dtype=np.float64)
+    else:
+        speed_ns, speed_values = command_ns, command_speed
 
     quality.median_frame_interval_ns = align.median_interval(stamps)
     selection = Selection(
@@ -285,7 +339,8 @@ def build_plan(
         command_values,
         quality,
         list(reader.warnings),
-        command_speed,
+        speed_ns,
+        speed_values,
     )
     return align_streams(streams, frame_interval_ns, interpolate, max_age_ns)
 
@@ -303,8 +358,10 @@ class Streams:
     command_values: npt.NDArray[np.float64]
     quality: align.DataQuality
     warnings: list[str]
-    #: The speed each command's message gave, ``(C,)`` like ``command_values`` (NaN: none).
-    command_speed: npt.NDArray[np.float64] | None = None
+    #: The vehicle's speed ``(S,)`` at ``speed_ns (S,)``, sorted by time (NaN: none given):
+    #: the steering messages' own (then ``speed_ns`` is ``command_ns``) or a speed topic's.
+    speed_ns: npt.NDArray[np.int64] | None = None
+    speed_values: npt.NDArray[np.float64] | None = None
 
 
 def align_streams(
@@ -328,8 +385,10 @@ def align_streams(
     aligner = align.interpolate_values if interpolate else align.hold_values
     values = aligner(stamps, command_ns, command_values, age)
     speed = None
-    if streams.command_speed is not None and align.is_speed(streams.command_speed):
-        speed = align.hold_values(stamps, command_ns, streams.command_speed, age)
+    speed_ns, speed_values = streams.speed_ns, streams.speed_values
+    if speed_ns is not None and speed_values is not None and align.is_speed(speed_values):
+        speed_age = align.default_max_age(speed_ns) if speed_ns is not command_ns else age
+        speed = align.hold_values(stamps, speed_ns, speed_values, speed_age)
         quality.standing_frames = int(align.standing_mask(speed).sum())
     quality.frames = int(stamps.size)
     quality.frames_without_command = int(np.sum(np.isnan(values)))

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from anomon_forensics import align
 from anomon_forensics.cli import app
 from anomon_forensics.detection import coverage
-from anomon_forensics.drive import open_drive
+from anomon_forensics.drive import DriveOptions, open_drive
 from anomon_forensics.simulate import SimConfig, simulate
 from anomon_forensics.train.data import load_frames
 
@@ -208,3 +208,52 @@ def test_a_few_frames_braking_do_not_widen_the_trained_speeds() -> None:
     frames = FrameSet(*(np.zeros(speed.size) for _ in range(8)), 50_000_000, [], speed=speed)
     assert speed_range(frames) == {"speed": {"low": pytest.approx(8.0), "high": 8.0}}
     assert speed_range(FrameSet(*(np.zeros(3) for _ in range(8)), 50_000_000, [])) == {}
+
+
+@pytest.fixture(scope="module")
+def speed_topic_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The stop drive again, its speed on a topic of its own and 0 in the steering message."""
+    path = tmp_path_factory.mktemp("speed_topic") / "stop.mcap"
+    config = SimConfig(seconds=14, seed=44, stop_s=STOP_S, speed_topic="/vehicle/speed", **SMALL)
+    simulate(path, config)
+    return path
+
+
+def test_a_speed_topic_of_its_own_marks_the_same_stand(
+    stop_drive: Path, speed_topic_drive: Path
+) -> None:
+    with open_drive(stop_drive) as drive:
+        expected = drive.plan.standing
+    with open_drive(speed_topic_drive, DriveOptions(speed_topic="/vehicle/speed")) as drive:
+        plan = drive.plan
+    # The speed topic is not taken for a second steering topic.
+    assert plan.selection.steering_topic == "/vehicle/cmd"
+    np.testing.assert_array_equal(plan.standing, expected)
+    # The steering message's speed is 0 throughout here: no speed, no stand.
+    steering_only = DriveOptions(steering_topic="/vehicle/cmd")
+    with open_drive(speed_topic_drive, steering_only) as drive:
+        assert drive.plan.speed is None
+        assert not drive.plan.standing.any()
+
+
+@pytest.mark.parametrize(
+    ("options", "needle"),
+    [
+        (["--speed-topic", "/vehicle/odometry"], "/vehicle/odometry"),
+        (["--speed-topic", "/vehicle/speed", "--speed-field", "velocity"], "velocity"),
+    ],
+)
+def test_a_speed_topic_that_is_not_there_is_refused(
+    tiny_monitors: dict[str, Path],
+    speed_topic_drive: Path,
+    tmp_path: Path,
+    options: list[str],
+    needle: str,
+) -> None:
+    out = tmp_path / "r"
+    args = ["analyze", str(speed_topic_drive), "--out", str(out), "--cfam"]
+    result = CliRunner().invoke(app, [*args, str(tiny_monitors["cfam"]), *options])
+    assert result.exit_code == 2
+    assert needle in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()

@@ -45,6 +45,18 @@ SPEED_FIELDS: dict[str, str] = {
     "autoware_control_msgs/Control": "longitudinal.velocity",
 }
 
+#: The speed field per type of a topic named by ``--speed-topic`` (a topic of its own, such
+#: as odometry or a vehicle's speed report): the steering types' and these.
+SPEED_TOPIC_FIELDS: dict[str, str] = {
+    **SPEED_FIELDS,
+    "nav_msgs/Odometry": "twist.twist.linear.x",
+    "geometry_msgs/TwistWithCovarianceStamped": "twist.twist.linear.x",
+    "std_msgs/Float32": "data",
+    "std_msgs/Float64": "data",
+    "autoware_vehicle_msgs/VelocityReport": "longitudinal_velocity",
+    "autoware_auto_vehicle_msgs/VelocityReport": "longitudinal_velocity",
+}
+
 _MISSING = object()
 
 
@@ -57,9 +69,11 @@ def default_steering_field(msgtype: str) -> str | None:
     return STEERING_FIELDS.get(normalize_type(msgtype))
 
 
-def speed_field(msgtype: str) -> str | None:
-    """Where a steering message of this type holds the vehicle's speed (None: nowhere)."""
-    return SPEED_FIELDS.get(normalize_type(msgtype))
+def speed_field(msgtype: str, own_topic: bool = False) -> str | None:
+    """Where a steering message of this type holds the vehicle's speed, or with
+    ``own_topic`` a message of a speed topic (None: nowhere)."""
+    fields = SPEED_TOPIC_FIELDS if own_topic else SPEED_FIELDS
+    return fields.get(normalize_type(msgtype))
 
 
 def _child(node: Any, name: str) -> Any:

@@ -94,6 +94,10 @@ class SimConfig:
     #: Seconds the vehicle stands still around the drive's middle, braking to a stand first
     #: and driving on after (0: it never stops). Nominal driving, as at a junction.
     stop_s: float = 0.0
+    #: A topic of its own for the vehicle's speed (``std_msgs/Float64``, with each command),
+    #: the steering message then carrying a speed of 0, as a steering-only command does
+    #: (None: the speed is in the steering message).
+    speed_topic: str | None = None
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -280,6 +284,8 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
                 "sensor_msgs/msg/Image" if config.raw else "sensor_msgs/msg/CompressedImage",
             )
             writer.add_topic(STEERING_TOPIC, "ackermann_msgs/msg/AckermannDriveStamped")
+            if config.speed_topic is not None:
+                writer.add_topic(config.speed_topic, "std_msgs/msg/Float64")
             _run(
                 config,
                 road,
@@ -413,9 +419,14 @@ def _run(
             executed = faults.actuator(t, published)
             message = {
                 "header": {"stamp": stamp(stamp_ns), "frame_id": "base_link"},
-                "drive": {"steering_angle": published * steering_scale, "speed": state.speed},
+                "drive": {
+                    "steering_angle": published * steering_scale,
+                    "speed": 0.0 if config.speed_topic else state.speed,
+                },
             }
             writer.write(STEERING_TOPIC, stamp_ns + 400_000, message)
+            if config.speed_topic is not None:
+                writer.write(config.speed_topic, stamp_ns + 400_000, {"data": state.speed})
             continue
         image = renderer.render(state.x, state.y, state.yaw, s_now, t)
         fault = faults.camera(t)
