@@ -45,8 +45,8 @@ class Scored:
     """One nominal drive as a monitor or baseline scores it: ``deviation (F,)``, the monitor's
     ``curves (F, N)``, image ``detail (F,)`` at the camera's size, recorded commands and
     curve minima ``(F,)`` each (all four None for the baselines), the frame interval and
-    the seconds it steers beyond the monitor's training range (``detection.coverage``; None
-    for the baselines)."""
+    the seconds it steers beyond the monitor's training range or drives outside its
+    training speeds (``detection.coverage``; None for the baselines)."""
 
     deviation: npt.NDArray[np.float64]
     curves: npt.NDArray[np.float32] | None
@@ -136,7 +136,11 @@ def recalibrate(
         used.append({"path": str(log), "sha256": path_sha256(log), "frames": scored})
         beyond = drives[-1].beyond_s
         # Beyond the training range a monitor's curves extrapolate; its level is set there too.
-        note = f"; {beyond:.1f} s steer beyond the range it was trained on" if beyond else ""
+        note = (
+            f"; {beyond:.1f} s steer beyond the range it was trained on, or go slower or faster"
+            if beyond
+            else ""
+        )
         echo(f"[{number}/{len(logs)}] {log.name}: {scored} frames scored{note}")
     if not frames:
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
