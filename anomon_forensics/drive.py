@@ -249,15 +249,14 @@ def build_plan(
     need_camera_decode = time_source == "header"
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
-    command_rows: list[tuple[int, float, float]] = []  # (stamp, steering, speed)
-    speed_source = _speed_source(path, types, steering, speed_topic, speed_field)
-    speed_at = speed_source[1] if speed_source[0] == steering else None
-    speed_rows: list[tuple[int, float]] = []
+    command_rows: list[tuple[int, float]] = []
+    speed_from, speed_at = _speed_source(path, types, steering, speed_topic, speed_field)
+    speed_rows: list[tuple[int, float]] = []  # (stamp, speed), from whichever topic gives it
     camera_failures: list[DecodeError] = []
     bad_commands = 0
     topics = [camera, steering]
-    if speed_source[0] not in (None, steering):
-        topics.append(str(speed_source[0]))
+    if speed_from is not None and speed_from != steering:
+        topics.append(speed_from)
     for message in reader.messages(topics):
         if message.topic == camera:
             t = message.log_time_ns
@@ -278,15 +277,17 @@ def build_plan(
             except KeyError as err:
                 walked, fields = err.args
                 raise FieldPathError(path, walked, message.msgtype, fields) from err
-            speed = _speed_in(path, message.msgtype, decoded, speed_at, speed_field is not None)
             stamp = _message_time(decoded, message.log_time_ns, time_source)
-            command_rows.append((stamp, value, speed))
-        elif message.topic == speed_source[0]:
+            command_rows.append((stamp, value))
+            if speed_from == steering:
+                speed = _speed_in(path, message.msgtype, decoded, speed_at, speed_field is not None)
+                speed_rows.append((stamp, speed))
+        elif message.topic == speed_from:
             try:
                 decoded = reader.decode(message)
             except DecodeError:  # a damaged speed message: the one before holds
                 continue
-            speed = _speed_in(path, message.msgtype, decoded, speed_source[1], True)
+            speed = _speed_in(path, message.msgtype, decoded, speed_at, True)
             speed_rows.append((_message_time(decoded, message.log_time_ns, time_source), speed))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")
@@ -305,21 +306,15 @@ def build_plan(
 
     command_ns = np.asarray([c[0] for c in command_rows], dtype=np.int64)
     command_values = np.asarray([c[1] for c in command_rows], dtype=np.float64)
-    command_speed = np.asarray([c[2] for c in command_rows], dtype=np.float64)
     quality.command_messages = int(command_ns.size)
     finite = np.isfinite(command_values)
     quality.nonfinite_commands = int(np.sum(~finite))
     command_ns, command_values = command_ns[finite], command_values[finite]
-    command_speed = command_speed[finite]
     order = np.argsort(command_ns, kind="stable")
     command_ns, command_values = command_ns[order], command_values[order]
-    command_speed = command_speed[order]
-    if speed_source[0] not in (None, steering):  # the speed topic's own stream
-        rows = sorted(speed_rows, key=lambda row: row[0])
-        speed_ns = np.asarray([r[0] for r in rows], dtype=np.int64)
-        speed_values = np.asarray([r[1] for r in rows], dtype=np.float64)
-    else:
-        speed_ns, speed_values = command_ns, command_speed
+    speed_rows.sort(key=lambda row: row[0])
+    speed_ns = np.asarray([r[0] for r in speed_rows], dtype=np.int64)
+    speed_values = np.asarray([r[1] for r in speed_rows], dtype=np.float64)
 
     quality.median_frame_interval_ns = align.median_interval(stamps)
     selection = Selection(
@@ -359,7 +354,7 @@ class Streams:
     quality: align.DataQuality
     warnings: list[str]
     #: The vehicle's speed ``(S,)`` at ``speed_ns (S,)``, sorted by time (NaN: none given):
-    #: the steering messages' own (then ``speed_ns`` is ``command_ns``) or a speed topic's.
+    #: the steering messages' own or a speed topic's.
     speed_ns: npt.NDArray[np.int64] | None = None
     speed_values: npt.NDArray[np.float64] | None = None
 
@@ -387,7 +382,7 @@ def align_streams(
     speed = None
     speed_ns, speed_values = streams.speed_ns, streams.speed_values
     if speed_ns is not None and speed_values is not None and align.is_speed(speed_values):
-        speed_age = align.default_max_age(speed_ns) if speed_ns is not command_ns else age
+        speed_age = align.default_max_age(speed_ns)  # stale after 3 of its own periods
         speed = align.hold_values(stamps, speed_ns, speed_values, speed_age)
         quality.standing_frames = int(align.standing_mask(speed).sum())
     quality.frames = int(stamps.size)

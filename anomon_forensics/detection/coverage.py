@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from anomon_forensics.align import STANDING_M_S
+from anomon_forensics.align import standing_mask
 
 from .calibrate import resolution_floor
 from .channels import DeviationChannel
@@ -73,8 +73,7 @@ def beyond_speed(
     if span is None:
         return np.zeros(speed.shape, dtype=bool)
     moving = np.abs(np.nan_to_num(speed, nan=0.5 * sum(span)))
-    standing = moving < STANDING_M_S
-    return ~standing & ((moving < span[0]) | (moving > span[1]))
+    return ~standing_mask(speed) & ((moving < span[0]) | (moving > span[1]))
 
 
 def coverage_warnings(
