@@ -211,6 +211,8 @@ def inspect_command(
         )
     if not check:
         _warn(report.warnings)
+    if aligned is not None:
+        _warn(aligned["warnings"])
     if as_json:
         info = report.as_dict()
         if aligned is not None:

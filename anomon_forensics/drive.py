@@ -35,6 +35,7 @@ from .ingest import (
     get_field,
     open_log,
     pick_camera,
+    pick_speed,
     pick_steering,
     stamp_ns,
 )
@@ -98,6 +99,9 @@ class Selection:
     steering_type: str
     steering_field: str
     time_source: TimeSource
+    #: Where the vehicle's speed was read (None: nowhere, every frame is judged).
+    speed_topic: str | None = None
+    speed_field: str | None = None
 
 
 @dataclass
@@ -168,27 +172,68 @@ def _message_time(message: Any, log_time_ns: int, time_source: TimeSource) -> in
     return log_time_ns
 
 
-def _speed_source(
+@dataclass(frozen=True)
+class SpeedSources:
+    """Where the vehicle's speed may be read: the steering message's ``own_field`` (None:
+    not there), and a ``topic`` of its own with its ``topic_field``; ``named``: the user
+    named the topic or field, so a message that lacks it is refused. ``ambiguous``: the
+    measured-speed topics none of which was taken, for the user to choose from."""
+
+    own_field: str | None = None
+    topic: str | None = None
+    topic_field: str | None = None
+    named: bool = False
+    ambiguous: tuple[str, ...] = ()
+
+
+def _speed_sources(
     path: Path,
     types: Mapping[str, str],
     steering: str,
     speed_topic: str | None,
     speed_field: str | None,
-) -> tuple[str | None, str | None]:
-    """The topic and field the vehicle's speed is read from: ``speed_topic`` (its type's
-    field unless ``speed_field`` names one), else the steering message's; ``(None, None)``
-    with ``--speed-field none`` or where nothing gives it."""
+) -> SpeedSources:
+    """Where to read the speed: ``speed_topic`` (its type's field unless ``speed_field``
+    names one), else the steering message's field (``speed_field`` or its type's); where
+    neither is named, a log's only measured-speed topic as well (``ingest.pick_speed``),
+    which is preferred where it moves. Nothing with ``--speed-field none``."""
     if speed_field == NO_SPEED:
-        return None, None
-    if speed_topic is None:
-        return steering, speed_field or default_speed_field(types[steering])
-    chosen = speed_field or default_speed_field(types[speed_topic], own_topic=True)
-    if chosen is None:
-        raise UsageError(
-            f"{path}: {speed_topic} ({types[speed_topic]}) has no known speed field; "
-            "give one with --speed-field"
-        )
-    return speed_topic, chosen
+        return SpeedSources()
+    if speed_topic is not None:
+        chosen = speed_field or default_speed_field(types[speed_topic], own_topic=True)
+        if chosen is None:
+            raise UsageError(
+                f"{path}: {speed_topic} ({types[speed_topic]}) has no known speed field; "
+                "give one with --speed-field"
+            )
+        return SpeedSources(topic=speed_topic, topic_field=chosen, named=True)
+    if speed_field is not None:
+        return SpeedSources(own_field=speed_field, named=True)
+    found, candidates = pick_speed({t: m for t, m in types.items() if t != steering})
+    return SpeedSources(
+        own_field=default_speed_field(types[steering]),
+        topic=found,
+        topic_field=None if found is None else default_speed_field(types[found], own_topic=True),
+        ambiguous=tuple(candidates) if found is None and len(candidates) > 1 else (),
+    )
+
+
+def _chosen_speed(
+    sources: SpeedSources,
+    own: list[tuple[int, float]],
+    topic: list[tuple[int, float]],
+    steering: str,
+) -> tuple[str | None, str | None, list[tuple[int, float]]]:
+    """The speed source read: the topic's where it says the vehicle moved, else the steering
+    message's where that does (``align.is_speed``); ``(topic, field, rows)``, or no topic."""
+    for name, field_path, rows in (
+        (sources.topic, sources.topic_field, topic),
+        (steering, sources.own_field, own),
+    ):
+        values = np.asarray([r[1] for r in rows], dtype=np.float64)
+        if name is not None and field_path is not None and align.is_speed(values):
+            return name, field_path, sorted(rows, key=lambda row: row[0])
+    return None, None, []
 
 
 def _speed_in(path: Path, msgtype: str, message: Any, field: str | None, named: bool) -> float:
@@ -250,13 +295,14 @@ def build_plan(
 
     frame_rows: list[tuple[int, int, int]] = []  # (ordinal, stamp, log time)
     command_rows: list[tuple[int, float]] = []
-    speed_from, speed_at = _speed_source(path, types, steering, speed_topic, speed_field)
-    speed_rows: list[tuple[int, float]] = []  # (stamp, speed), from whichever topic gives it
+    speeds = _speed_sources(path, types, steering, speed_topic, speed_field)
+    own_speed: list[tuple[int, float]] = []  # (stamp, speed) from the steering messages
+    topic_speed: list[tuple[int, float]] = []  # and from a speed topic of its own
     camera_failures: list[DecodeError] = []
     bad_commands = 0
     topics = [camera, steering]
-    if speed_from is not None and speed_from != steering:
-        topics.append(speed_from)
+    if speeds.topic is not None:
+        topics.append(speeds.topic)
     for message in reader.messages(topics):
         if message.topic == camera:
             t = message.log_time_ns
@@ -279,16 +325,16 @@ def build_plan(
                 raise FieldPathError(path, walked, message.msgtype, fields) from err
             stamp = _message_time(decoded, message.log_time_ns, time_source)
             command_rows.append((stamp, value))
-            if speed_from == steering:
-                speed = _speed_in(path, message.msgtype, decoded, speed_at, speed_field is not None)
-                speed_rows.append((stamp, speed))
-        elif message.topic == speed_from:
+            if speeds.own_field is not None:
+                speed = _speed_in(path, message.msgtype, decoded, speeds.own_field, speeds.named)
+                own_speed.append((stamp, speed))
+        elif message.topic == speeds.topic:
             try:
                 decoded = reader.decode(message)
             except DecodeError:  # a damaged speed message: the one before holds
                 continue
-            speed = _speed_in(path, message.msgtype, decoded, speed_at, True)
-            speed_rows.append((_message_time(decoded, message.log_time_ns, time_source), speed))
+            speed = _speed_in(path, message.msgtype, decoded, speeds.topic_field, True)
+            topic_speed.append((_message_time(decoded, message.log_time_ns, time_source), speed))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")
     if len(camera_failures) == len(frame_rows):  # not one: the wrong type, not damage
@@ -312,7 +358,14 @@ def build_plan(
     command_ns, command_values = command_ns[finite], command_values[finite]
     order = np.argsort(command_ns, kind="stable")
     command_ns, command_values = command_ns[order], command_values[order]
-    speed_rows.sort(key=lambda row: row[0])
+    speed_from, speed_at, speed_rows = _chosen_speed(speeds, own_speed, topic_speed, steering)
+    warnings = list(reader.warnings)
+    if speed_from is None and speeds.ambiguous:
+        warnings.append(
+            f"{path}: {len(speeds.ambiguous)} topics report the vehicle's speed "
+            f"({', '.join(speeds.ambiguous)}) and none was read, so a stand is judged as "
+            "driving (and a long one reads as a frozen camera): name one with --speed-topic"
+        )
     speed_ns = np.asarray([r[0] for r in speed_rows], dtype=np.int64)
     speed_values = np.asarray([r[1] for r in speed_rows], dtype=np.float64)
 
@@ -324,6 +377,8 @@ def build_plan(
         steering_type=types[steering],
         steering_field=field_path,
         time_source=time_source,
+        speed_topic=speed_from,
+        speed_field=speed_at,
     )
     streams = Streams(
         selection,
@@ -333,7 +388,7 @@ def build_plan(
         command_ns,
         command_values,
         quality,
-        list(reader.warnings),
+        warnings,
         speed_ns,
         speed_values,
     )

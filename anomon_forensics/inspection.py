@@ -171,6 +171,8 @@ def alignment_summary(path: Path, options: DriveOptions | None = None) -> dict[s
             "steering_min": float(steering.min()) if steering.size else None,
             "steering_max": float(steering.max()) if steering.size else None,
             "data_quality": plan.quality.as_dict(),
+            # What aligning found beyond the container's own warnings (shown with those).
+            "warnings": [w for w in plan.warnings if w not in drive.reader.warnings],
         }
 
 
@@ -194,6 +196,10 @@ def format_alignment(summary: dict[str, Any]) -> str:
         f"stamps, {quality['frames_without_command']} frames without command, "
         f"{quality['nonfinite_commands']} non-finite commands"
     )
+    if selection.get("speed_topic"):
+        lines.append(f"speed: from {selection['speed_topic']} ({selection['speed_field']})")
+    else:
+        lines.append("speed: none read, so a stand is judged as driving (see --speed-topic)")
     if quality.get("standing_frames"):
         lines.append(f"standing still (not judged): {quality['standing_frames']} frames")
     return "\n".join(lines)

@@ -7,6 +7,7 @@ import csv
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from conftest import SMALL
@@ -210,13 +211,21 @@ def test_a_few_frames_braking_do_not_widen_the_trained_speeds() -> None:
     assert speed_range(FrameSet(*(np.zeros(3) for _ in range(8)), 50_000_000, [])) == {}
 
 
-@pytest.fixture(scope="module")
-def speed_topic_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The stop drive again, its speed on a topic of its own and 0 in the steering message."""
-    path = tmp_path_factory.mktemp("speed_topic") / "stop.mcap"
-    config = SimConfig(seconds=14, seed=44, stop_s=STOP_S, speed_topic="/vehicle/speed", **SMALL)
+def stop_drive_with_speed_topic(folder: Path, topic: str, msgtype: str) -> Path:
+    """The stop drive again, its speed on ``topic`` of ``msgtype`` and 0 in the steering
+    message."""
+    path = folder / "stop.mcap"
+    config = SimConfig(
+        seconds=14, seed=44, stop_s=STOP_S, speed_topic=topic, speed_type=msgtype, **SMALL
+    )
     simulate(path, config)
     return path
+
+
+@pytest.fixture(scope="module")
+def speed_topic_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("speed_topic")
+    return stop_drive_with_speed_topic(folder, "/vehicle/speed", "std_msgs/msg/Float64")
 
 
 def test_a_speed_topic_of_its_own_marks_the_same_stand(
@@ -257,3 +266,92 @@ def test_a_speed_topic_that_is_not_there_is_refused(
     assert needle in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def odometry_drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("odometry")
+    return stop_drive_with_speed_topic(folder, "/localization/odometry", "nav_msgs/msg/Odometry")
+
+
+def test_a_lone_odometry_topic_gives_the_speed_unnamed(
+    stop_drive: Path, odometry_drive: Path
+) -> None:
+    with open_drive(stop_drive) as drive:
+        expected = drive.plan.standing
+        own = drive.plan.selection
+    assert (own.speed_topic, own.speed_field) == ("/vehicle/cmd", "drive.speed")
+    with open_drive(odometry_drive) as drive:
+        plan = drive.plan
+    assert (plan.selection.speed_topic, plan.selection.speed_field) == (
+        "/localization/odometry",
+        "twist.twist.linear",
+    )
+    np.testing.assert_array_equal(plan.standing, expected)
+    assert plan.warnings == []
+    # Named away, it is not read: the steering message's speed of 0 is no speed.
+    with open_drive(odometry_drive, DriveOptions(speed_field="none")) as drive:
+        assert drive.plan.speed is None
+        assert drive.plan.selection.speed_topic is None
+    result = CliRunner().invoke(app, ["inspect", str(odometry_drive), "--align"])
+    assert result.exit_code == 0, result.output
+    assert "speed: from /localization/odometry (twist.twist.linear)" in result.output
+    assert f"standing still (not judged): {int(expected.sum())} frames" in result.output
+
+
+def test_the_topics_role_names_odometry_as_speed(odometry_drive: Path) -> None:
+    result = CliRunner().invoke(app, ["inspect", str(odometry_drive), "--json"])
+    assert result.exit_code == 0, result.output
+    roles = {t["topic"]: t["role"] for t in json.loads(result.stdout)["topics"]}
+    assert roles["/localization/odometry"] == "speed"
+    assert roles["/vehicle/cmd"] == "steering"
+
+
+def test_two_odometry_topics_are_for_the_user_to_choose(tmp_path: Path) -> None:
+    from anomon_forensics.writers import LogWriter, stamp
+
+    path = tmp_path / "two_odometry.mcap"
+    image = cv2.imencode(".jpg", np.full((48, 64, 3), 128, np.uint8))[1].tobytes()
+    with LogWriter(path, "mcap") as writer:
+        writer.add_topic("/camera", "sensor_msgs/msg/CompressedImage")
+        writer.add_topic("/steer", "std_msgs/msg/Float64")
+        for topic in ("/odom", "/gnss/odom"):
+            writer.add_topic(topic, "nav_msgs/msg/Odometry")
+        for i in range(40):
+            t = 1_000_000_000 + i * 50_000_000
+            header = {"stamp": stamp(t), "frame_id": "x"}
+            writer.write("/camera", t, {"header": header, "format": "jpeg", "data": image})
+            writer.write("/steer", t, {"data": 0.0})
+            speed = 0.0 if 10 <= i < 30 else 5.0
+            # The second gives its velocity in the world's frame, heading north.
+            for topic, linear in (("/odom", (speed, 0.0)), ("/gnss/odom", (0.0, speed))):
+                twist = {"twist": {"linear": {"x": linear[0], "y": linear[1], "z": 0.0}}}
+                writer.write(topic, t, {"header": header, "twist": twist})
+    with open_drive(path) as drive:
+        assert drive.plan.speed is None
+        assert any("/gnss/odom, /odom" in w and "--speed-topic" in w for w in drive.plan.warnings)
+    result = CliRunner().invoke(app, ["inspect", str(path), "--align"])
+    assert result.exit_code == 0, result.output
+    assert "--speed-topic" in result.stderr
+    assert "speed: none read" in result.stdout
+    for topic in ("/odom", "/gnss/odom"):
+        with open_drive(path, DriveOptions(speed_topic=topic)) as drive:
+            assert drive.plan.selection.speed_topic == topic
+            assert int(drive.plan.standing.sum()) == 20
+            assert drive.plan.warnings == []
+    # One component named: the world-frame north velocity's x never moves, so no speed.
+    named = DriveOptions(speed_topic="/gnss/odom", speed_field="twist.twist.linear.x")
+    with open_drive(path, named) as drive:
+        assert drive.plan.speed is None
+
+
+def test_a_velocity_vector_gives_its_planar_length() -> None:
+    from anomon_forensics.ingest.decode import speed_value
+
+    message = {"twist": {"twist": {"linear": {"x": 3.0, "y": -4.0, "z": 9.0}}}}
+    assert speed_value(message, "twist.twist.linear") == pytest.approx(5.0)
+    assert speed_value(message, "twist.twist.linear.y") == -4.0
+    assert np.isnan(speed_value(message, "twist.twist"))  # a message, not a number
+    assert np.isnan(speed_value(message, "twist.angular"))
+    with pytest.raises(KeyError):
+        speed_value(message, "twist.angular", strict=True)

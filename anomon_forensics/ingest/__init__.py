@@ -3,7 +3,7 @@
 from .base import LogReader, RawMessage, normalize_type
 from .decode import ImageDecoder, default_steering_field, get_field, is_image_type, stamp_ns
 from .open import open_log, sniff_format
-from .topics import TopicStats, pick_camera, pick_steering, scan_topics
+from .topics import TopicStats, pick_camera, pick_speed, pick_steering, scan_topics
 
 __all__ = [
     "ImageDecoder",
@@ -16,6 +16,7 @@ __all__ = [
     "normalize_type",
     "open_log",
     "pick_camera",
+    "pick_speed",
     "pick_steering",
     "scan_topics",
     "sniff_format",

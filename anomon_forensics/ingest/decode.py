@@ -7,6 +7,7 @@ classes, JSON dicts); every accessor here works on all of them.
 from __future__ import annotations
 
 import base64
+import math
 from typing import Any
 
 import cv2
@@ -49,13 +50,27 @@ SPEED_FIELDS: dict[str, str] = {
 #: as odometry or a vehicle's speed report): the steering types' and these.
 SPEED_TOPIC_FIELDS: dict[str, str] = {
     **SPEED_FIELDS,
-    "nav_msgs/Odometry": "twist.twist.linear.x",
-    "geometry_msgs/TwistWithCovarianceStamped": "twist.twist.linear.x",
+    # The whole linear velocity (its planar length, ``speed_value``): odometry's twist is meant
+    # to be in the vehicle's frame, but some sources give it in the world's.
+    "nav_msgs/Odometry": "twist.twist.linear",
+    "geometry_msgs/TwistWithCovarianceStamped": "twist.twist.linear",
     "std_msgs/Float32": "data",
     "std_msgs/Float64": "data",
     "autoware_vehicle_msgs/VelocityReport": "longitudinal_velocity",
     "autoware_auto_vehicle_msgs/VelocityReport": "longitudinal_velocity",
 }
+
+#: Types that only ever report how the vehicle moved (never a command): a log's one topic of
+#: these gives the speed without being named (``ingest.topics.pick_speed``). A ``Float64`` or
+#: a ``TwistStamped`` may as well be a command, so they are read only when named.
+MEASURED_SPEED_TYPES = frozenset(
+    {
+        "nav_msgs/Odometry",
+        "geometry_msgs/TwistWithCovarianceStamped",
+        "autoware_vehicle_msgs/VelocityReport",
+        "autoware_auto_vehicle_msgs/VelocityReport",
+    }
+)
 
 _MISSING = object()
 
@@ -63,6 +78,10 @@ _MISSING = object()
 def is_image_type(msgtype: str) -> bool:
     name = normalize_type(msgtype)
     return name in RAW_IMAGE_TYPES or name in COMPRESSED_IMAGE_TYPES
+
+
+def is_measured_speed_type(msgtype: str) -> bool:
+    return normalize_type(msgtype) in MEASURED_SPEED_TYPES
 
 
 def default_steering_field(msgtype: str) -> str | None:
@@ -351,8 +370,16 @@ def speed_value(message: Any, field: str | None, strict: bool = False) -> float:
     if field is None:
         return float("nan")
     try:
-        return steering_value(message, field)
+        value = get_field(message, field)
     except KeyError:
         if strict:
             raise
+        return float("nan")
+    planar = [_child(value, axis) for axis in ("x", "y")]
+    if _MISSING not in planar:
+        # A velocity vector (odometry's): its planar length, whichever frame it is given in.
+        value = math.hypot(*(float(v) for v in planar))
+    try:
+        return float(value)
+    except (TypeError, ValueError):
         return float("nan")

@@ -9,7 +9,7 @@ from pathlib import Path
 from anomon_forensics.errors import LogOpenError, TopicSelectionError, UnknownTopicError, UsageError
 
 from .base import LogReader
-from .decode import default_steering_field, is_image_type
+from .decode import default_steering_field, is_image_type, is_measured_speed_type
 
 
 @dataclass
@@ -39,6 +39,8 @@ class TopicStats:
             return "camera"
         if default_steering_field(self.msgtype) is not None:
             return "steering"
+        if is_measured_speed_type(self.msgtype):
+            return "speed"
         return None
 
 
@@ -95,6 +97,20 @@ def pick_camera(path: Path, topic_types: Mapping[str, str], requested: str | Non
     if len(candidates) != 1:
         raise TopicSelectionError(path, "camera", candidates, "--camera-topic")
     return candidates[0]
+
+
+def speed_candidates(topic_types: Mapping[str, str]) -> list[str]:
+    """The topics of a type that only reports the vehicle's motion (odometry, a speed
+    report): ``decode.MEASURED_SPEED_TYPES``."""
+    return sorted(t for t, m in topic_types.items() if is_measured_speed_type(m))
+
+
+def pick_speed(topic_types: Mapping[str, str]) -> tuple[str | None, list[str]]:
+    """The topic that gives the vehicle's speed when none is named: the log's only one of a
+    measured-speed type (None where there is none, or several: which of them is the
+    vehicle's own is the user's to say), and every candidate."""
+    candidates = speed_candidates(topic_types)
+    return (candidates[0] if len(candidates) == 1 else None), candidates
 
 
 def pick_steering(

@@ -122,6 +122,8 @@ def build_summary(
                     "steering_type": selection.steering_type,
                     "steering_field": selection.steering_field,
                     "time_source": selection.time_source,
+                    "speed": selection.speed_topic,
+                    "speed_field": selection.speed_field,
                 },
                 "start_ns": start,
                 "end_ns": end,

@@ -31,6 +31,8 @@ RAW_CAMERA_TOPIC = "/camera/image_raw"
 STEERING_TOPIC = "/vehicle/cmd"
 ENVIRONMENTS = ("road", "corridor")
 LOG_FORMATS = {"mcap": "mcap", "ros1": "ros1", "ros2": "ros2"}
+#: The types a drive's speed topic (``SimConfig.speed_topic``) may have.
+SPEED_TYPES = ("std_msgs/msg/Float64", "nav_msgs/msg/Odometry")
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,9 @@ class SimConfig:
     #: the steering message then carrying a speed of 0, as a steering-only command does
     #: (None: the speed is in the steering message).
     speed_topic: str | None = None
+    #: The speed topic's type: one of :data:`SPEED_TYPES` (a plain number, or odometry with
+    #: the vehicle's pose and motion, as a real vehicle's localisation publishes it).
+    speed_type: str = "std_msgs/msg/Float64"
     #: Standard deviation of the camera and steering clocks' jitter, seconds.
     camera_jitter_s: float = 0.0015
     steering_jitter_s: float = 0.0005
@@ -131,6 +136,8 @@ class SimConfig:
             raise UsageError("--dither must be between 0 and 1")
         if not 0.0 <= self.stop_s <= self.seconds / 2:
             raise UsageError("--stop-s must be between 0 and half of --seconds")
+        if self.speed_type not in SPEED_TYPES:
+            raise UsageError(f"the speed topic's type must be one of {', '.join(SPEED_TYPES)}")
 
 
 @dataclass
@@ -161,6 +168,37 @@ class Stop:
         if self.stood_at_s is None and speed <= 0.0:
             self.stood_at_s = now
         return self.stood_at_s is None or now < self.stood_at_s + self.seconds
+
+
+def _speed_message(
+    msgtype: str, state: VehicleState, vehicle: VehicleConfig, stamp_ns: int
+) -> dict[str, Any]:
+    """The speed topic's message: the speed alone, or odometry (the pose in the road's
+    frame, the motion in the vehicle's)."""
+    if msgtype != "nav_msgs/msg/Odometry":
+        return {"data": state.speed}
+    yaw_rate = state.speed * math.tan(state.wheel_angle) / vehicle.wheelbase_m
+    still = {"x": 0.0, "y": 0.0, "z": 0.0}
+    return {
+        "header": {"stamp": stamp(stamp_ns), "frame_id": "odom"},
+        "child_frame_id": "base_link",
+        "pose": {
+            "pose": {
+                "position": {"x": state.x, "y": state.y, "z": 0.0},
+                "orientation": {
+                    "x": 0.0,
+                    "y": 0.0,
+                    "z": math.sin(state.yaw / 2),
+                    "w": math.cos(state.yaw / 2),
+                },
+            },
+            "covariance": [0.0] * 36,
+        },
+        "twist": {
+            "twist": {"linear": {**still, "x": state.speed}, "angular": {**still, "z": yaw_rate}},
+            "covariance": [0.0] * 36,
+        },
+    }
 
 
 def _apply_sensor_fault(
@@ -285,7 +323,7 @@ def simulate(out: Path, config: SimConfig, fmt: str = "mcap") -> dict[str, Any]:
             )
             writer.add_topic(STEERING_TOPIC, "ackermann_msgs/msg/AckermannDriveStamped")
             if config.speed_topic is not None:
-                writer.add_topic(config.speed_topic, "std_msgs/msg/Float64")
+                writer.add_topic(config.speed_topic, config.speed_type)
             _run(
                 config,
                 road,
@@ -426,7 +464,8 @@ def _run(
             }
             writer.write(STEERING_TOPIC, stamp_ns + 400_000, message)
             if config.speed_topic is not None:
-                writer.write(config.speed_topic, stamp_ns + 400_000, {"data": state.speed})
+                speed = _speed_message(config.speed_type, state, vehicle, stamp_ns)
+                writer.write(config.speed_topic, stamp_ns + 400_000, speed)
             continue
         image = renderer.render(state.x, state.y, state.yaw, s_now, t)
         fault = faults.camera(t)
