@@ -438,7 +438,14 @@ def train_cfam_command(
     window: WindowSize = 10,
     patience: Patience = 2,
     min_epochs: MinEpochs = 3,
-    grid_size: Annotated[int, typer.Option("--grid-size", help="Candidate commands N.")] = 15,
+    grid_size: Annotated[
+        int,
+        typer.Option(
+            "--grid-size",
+            help="Candidate commands N of the energy curve (the paper's 15 resolve its minimum "
+            "4 times more coarsely; see bench/cfam_grid.py).",
+        ),
+    ] = 61,
     steering_balance: Annotated[
         float,
         typer.Option(

@@ -9,7 +9,8 @@
                                                   sensor-high-references sensor-choice-within
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
-                                                  scale-blur-2 held-out-switch tail-only
+                                                  scale-blur-2 scale-blur-4 held-out-switch
+                                                  tail-only
                                                   hold-0.5 change-one-step]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
@@ -59,8 +60,9 @@ those its reach allows) and ``sensor-detail-both-sides`` (less image detail than
 counts as a sensor fault too, so that CFAM's part sees a black frame); for CFAM's command
 scale (``detection/command_scale.py``), ``steering-units`` (no monitor on a command scale,
 the calibration before it), ``sfam-scaled`` (SFAM on one too), ``scale-unblurred``,
-``scale-blur-0.5`` and ``scale-blur-2`` (the commands spread over a tiny width, half a grid
-step or two steps either way instead of one); for the expected false alarms,
+``scale-blur-0.5``, ``scale-blur-2`` and ``scale-blur-4`` (the commands spread over a tiny
+width, half a grid step, two or four steps either way instead of one: on a grid of 61, four
+steps are about the one step of the paper's 15); for the expected false alarms,
 ``held-out-switch`` (the tail's estimate unless the drives left out contradicted it, then
 theirs: the estimate before ``detection/held_out.py``) and ``tail-only`` (the tail's,
 whatever the drives left out raised). Each given variant runs in turn. Every channel's row
@@ -160,6 +162,8 @@ class Drive:
     interval_ns: int
     lag: int
     faults: list[dict[str, Any]]
+    #: The log's name (its cache file's), to say where a false alarm came.
+    name: str = ""
 
 
 def vehicle_sets(
@@ -170,14 +174,18 @@ def vehicle_sets(
 ) -> tuple[dict[str, Path], list[Path], list[Path]] | None:
     """The vehicle's model files of ``monitors``, calibration drives and evaluation drives
     (None: the variant has no trained models yet)."""
-    if vehicle == "shipped":
+    if vehicle.partition(":")[0] == "shipped":
         from evaluation import evaluation_set
 
         from anomon_forensics.shipped import CFAM, SFAM, calibration_drives
 
         shipped = {"cfam": CFAM, "sfam": SFAM}
+        # ``shipped:FOLDER``: another model file of the shipped monitors, kept there.
+        kept = vehicle.partition(":")[2]
+        if kept:
+            shipped = {k: ROOT / "bench" / "_data" / "shipped" / kept / f"{k}.pt" for k in shipped}
         return (
-            {k: shipped[k] for k in monitors},
+            {k: shipped[k] for k in monitors if shipped[k].is_file()},
             calibration_drives(ROOT / "bench" / "_data" / "shipped"),
             (evaluation_set()),
         )
@@ -240,6 +248,7 @@ def load_cached(path: Path) -> Drive:
             interval,
             lag,
             faults,
+            path.stem,
         )
 
 
@@ -333,6 +342,12 @@ def _outcomes(
     hits = len(latencies)
     hours = sum(float(d.stamp_ns[-1] - d.stamp_ns[0]) / 3.6e12 for d in drives if not d.faults)
     alarms = sum(c.alarms for d, c in zip(drives, channels, strict=True) if not d.faults)
+    alarm_at = [
+        f"{d.name} {(d.stamp_ns[first] - d.stamp_ns[0]) / 1e9:.1f} s"
+        for d, c in zip(drives, channels, strict=True)
+        if not d.faults
+        for first, _ in c.runs
+    ]
     # Frame AUROC and hits at 1 % FPR per fault of the class, as ``evaluate`` measures them.
     nominal = np.concatenate(
         [c.deviation for d, c in zip(drives, channels, strict=True) if not d.faults]
@@ -359,6 +374,7 @@ def _outcomes(
         "median_latency_s": float(np.median(latencies)) if latencies else None,
         "latencies_by_kind": by_kind,
         "false_alarms": alarms,
+        "false_alarm_at": alarm_at,
         "per_hour": alarms / hours if hours else None,
         "nominal_hours": hours,
     }
@@ -763,6 +779,7 @@ VARIANTS = (
     "scale-unblurred",
     "scale-blur-0.5",
     "scale-blur-2",
+    "scale-blur-4",
     "held-out-switch",
     "tail-only",
     "shape-cap-1",
@@ -838,11 +855,16 @@ def use_variant(variant: str) -> None:
     if variant in ("no-seen-guard", "before-tail-limits"):  # levels under peaks seen allowed
         tail.TailFit.above_seen = lambda self, per_hour: 0.0  # type: ignore[method-assign]
     if variant.startswith("scale-"):  # the commands' distribution blurred by another width
-        factor = {"scale-unblurred": 1e-6, "scale-blur-0.5": 0.5, "scale-blur-2": 2.0}[variant]
+        factor = {
+            "scale-unblurred": 1e-6,
+            "scale-blur-0.5": 0.5,
+            "scale-blur-2": 2.0,
+            "scale-blur-4": 4.0,
+        }[variant]
         fit = command_scale.fit_scale
 
-        def blurred(commands: Any, step: float) -> Any:
-            return fit(commands, step * factor)
+        def blurred(commands: Any, step: float, *lead: Any) -> Any:
+            return fit(commands, step * factor, *lead)
 
         command_scale.fit_scale = blurred  # type: ignore[assignment]
         calibrate.fit_scale = blurred  # type: ignore[assignment]
@@ -984,6 +1006,8 @@ def main() -> None:
                 )
             if row["note"]:
                 print(f"         note: {row['note']}")
+            if row.get("false_alarm_at"):
+                print(f"         false alarms from: {', '.join(row['false_alarm_at'])}")
         if args.candidates:
             print_candidates(vehicle, minutes, monitors, calibrating)
         channels = [r for r in rows if not r["channel"].endswith("-sensor")]

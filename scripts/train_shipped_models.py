@@ -26,7 +26,9 @@ Recipe (deterministic for a given machine and torch build):
   held-back end of the training drives is friendlier than unseen drives.
 These are also the command line's defaults, but for CFAM's learning-rate schedule:
 ``train cfam --lr-schedule constant`` and ``train sfam`` with no options train this recipe.
-  ``--calibrate-only`` redoes just this step on the shipped files.
+  ``--calibrate-only`` redoes just this step on the shipped files, after giving the shipped
+CFAM the recipe's grid of candidate commands (61; the weights trained with the paper's 15,
+which only chose the kept epoch: the last of 5, the best by a margin of 30 %).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from pathlib import Path
 
 from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.calibration import describe, recalibrate
+from anomon_forensics.models.checkpoint import load_model, save_model
 from anomon_forensics.shipped import (
     CFAM,
     SFAM,
@@ -63,6 +66,17 @@ SFAM_OPTIONS = SfamTrainOptions(
 )
 
 
+def with_grid(model: Path, size: int) -> None:
+    """Give the CFAM model file ``model`` a grid of ``size`` candidates, its weights untouched
+    (``recalibrate`` then calibrates its channels on curves over that grid)."""
+    record = load_model(model, "cfam")
+    if record["steering"]["grid_size"] == size:
+        return
+    payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
+    payload["steering"] = {**payload["steering"], "grid_size": size}
+    save_model(model, "cfam", payload)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("bench/_data/shipped"))
@@ -80,6 +94,8 @@ def main() -> None:
             else:
                 train_sfam(sfam_training_drives(args.data), trained, SFAM_OPTIONS)
             shutil.copy(trained, shipped)
+        if name == "cfam":
+            with_grid(shipped, CFAM_OPTIONS.grid_size)
         record = recalibrate(shipped, calibration_drives(args.data), shipped)
         print(f"wrote {shipped}:")
         for line in describe(record):

@@ -10,6 +10,10 @@ from conftest import assert_valid_summary
 from typer.testing import CliRunner
 
 from anomon_forensics.cli import app
+from anomon_forensics.train.cfam import CfamTrainOptions
+
+#: The tiny test CFAM's grid: ``train cfam``'s default.
+CFAM_GRID = CfamTrainOptions().grid_size
 
 runner = CliRunner()
 
@@ -67,7 +71,7 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
     assert summary["input"]["sha256"]
     assert summary["input"]["topics"]["camera"]
     assert set(summary["models"]) == {"cfam", "sfam"}
-    assert summary["models"]["cfam"]["steering"]["grid_size"] == 15
+    assert summary["models"]["cfam"]["steering"]["grid_size"] == CFAM_GRID
     assert summary["verdict"] in ("pass", "incident")
     assert summary["verdict"] == ("incident" if summary["incidents"] else "pass")
     frames = pd.read_csv(out / "frames.csv")
@@ -108,8 +112,8 @@ def test_report_folder_follows_the_contract(setup: dict[str, Path], tmp_path: Pa
     assert frames["sfam_deviation"].iloc[:4].isna().all()  # no 4-frame history yet
     assert frames["sfam_deviation"].iloc[4:].notna().all()
     curves = np.load(out / "curves.npz")
-    assert curves["cfam_energy"].shape == (280, 15)
-    assert curves["cfam_grid"].shape == (15,)
+    assert curves["cfam_energy"].shape == (280, CFAM_GRID)
+    assert curves["cfam_grid"].shape == (CFAM_GRID,)
     assert curves["sfam_dssim"].shape == (280, 15)
     # The sensor channel's image detail: on every CFAM frame, on SFAM's scored frames only.
     assert np.isfinite(curves["cfam_detail"]).all()
