@@ -12,8 +12,8 @@ under one step, the command scale blurred by one step, the trained range widened
 For each vehicle (``shipped``: the shipped CFAM on the evaluation set of
 ``bench/evaluation.py``; otherwise a variant trained by ``bench/generalisation.py``, or
 ``VEHICLE:FOLDER`` for the CFAM ``bench/steering_balance.py`` kept in that folder), this writes
-the same CFAM with each other grid size under ``cfam_grid<N>/cfam.pt`` (``FOLDER_grid<N>/``)
-beside the vehicle's models (the weights untouched), then runs
+the same CFAM with each grid size other than its own under ``cfam_grid<N>/cfam.pt``
+(``FOLDER_grid<N>/``) beside the vehicle's models (the weights untouched), then runs
 ``bench/calibration_replay.py --monitors cfam`` on every grid size: calibrated on the
 vehicle's calibration drives as ``calibrate`` does and triggered on its unseen drives as
 ``evaluate`` does, printing each channel's rule, its
@@ -35,7 +35,6 @@ from generalisation import DATA  # noqa: E402
 from anomon_forensics.models.checkpoint import load_model, save_model  # noqa: E402
 
 SHIPPED_DATA = ROOT / "bench" / "_data" / "shipped"
-DEFAULT_GRID = 15
 
 
 def model_folder(vehicle: str) -> tuple[Path, Path, str]:
@@ -72,8 +71,9 @@ def main() -> None:
         source, folder, prefix = model_folder(vehicle)
         if not source.is_file():
             sys.exit(f"{vehicle}: no trained CFAM at {source}; run bench/generalisation.py first")
+        trained = int(load_model(source, "cfam")["steering"]["grid_size"])
         for size in args.grid_sizes:
-            if size == DEFAULT_GRID:
+            if size == trained:
                 names.append(vehicle)
                 continue
             with_grid(source, folder / f"{prefix}_grid{size}" / "cfam.pt", size)

@@ -28,7 +28,8 @@ These are also the command line's defaults, but for CFAM's learning-rate schedul
 ``train cfam --lr-schedule constant`` and ``train sfam`` with no options train this recipe.
   ``--calibrate-only`` redoes just this step on the shipped files, after giving the shipped
 CFAM the recipe's grid of candidate commands (61; the weights trained with the paper's 15,
-which only chose the kept epoch: the last of 5, the best by a margin of 30 %).
+which only chose the kept epoch: the last of 5, the best by a margin of 30 %), and both
+files the speeds their training drives went at where they predate ``train`` keeping them.
 """
 
 from __future__ import annotations
@@ -37,8 +38,11 @@ import argparse
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.calibration import describe, recalibrate
+from anomon_forensics.drive import open_drive
 from anomon_forensics.models.checkpoint import load_model, save_model
 from anomon_forensics.shipped import (
     CFAM,
@@ -48,6 +52,7 @@ from anomon_forensics.shipped import (
     training_drives,
 )
 from anomon_forensics.train.cfam import CfamTrainOptions, train_cfam
+from anomon_forensics.train.common import speed_span
 from anomon_forensics.train.sfam import SfamTrainOptions, train_sfam
 
 CFAM_OPTIONS = CfamTrainOptions(epochs=5, lr_schedule="constant")
@@ -77,6 +82,24 @@ def with_grid(model: Path, size: int) -> None:
     save_model(model, "cfam", payload)
 
 
+def with_speeds(model: Path, kind: str, logs: list[Path]) -> None:
+    """Give the model file ``model`` the speeds its training ``logs`` went at (``speed``, as
+    ``train`` stores them) where it has none; its weights and calibration untouched."""
+    record = load_model(model, kind)
+    if "speed" in record:
+        return
+    speeds = []
+    for log in logs:
+        with open_drive(log) as drive:
+            plan = drive.plan
+            if plan.speed is not None:
+                speeds.append(plan.speed[np.isfinite(plan.steering) & ~plan.standing])
+    span = speed_span(np.concatenate(speeds) if speeds else None)
+    if span:
+        payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
+        save_model(model, kind, {**payload, **span})
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("bench/_data/shipped"))
@@ -96,6 +119,8 @@ def main() -> None:
             shutil.copy(trained, shipped)
         if name == "cfam":
             with_grid(shipped, CFAM_OPTIONS.grid_size)
+        logs = training_drives(args.data)
+        with_speeds(shipped, name, logs if name == "cfam" else sfam_training_drives(args.data))
         record = recalibrate(shipped, calibration_drives(args.data), shipped)
         print(f"wrote {shipped}:")
         for line in describe(record):

@@ -84,7 +84,11 @@ def speed_range(frames: FrameSet) -> dict[str, Any]:
     """``{"speed": {"low", "high"}}``: the speeds the training frames went at, m/s, from
     their :data:`SPEED_TAIL` to their ``1 - SPEED_TAIL`` quantile (nothing where their logs
     give no speed); ``detection.coverage`` reads it."""
-    speed = frames.speed
+    return speed_span(frames.speed)
+
+
+def speed_span(speed: npt.NDArray[np.float64] | None) -> dict[str, Any]:
+    """:func:`speed_range` of the training frames' speeds ``(F,)`` (NaN: none given)."""
     if speed is None or not np.isfinite(speed).any():
         return {}
     moving = np.abs(speed[np.isfinite(speed)])
