@@ -442,10 +442,10 @@ def train_cfam_command(
         int,
         typer.Option(
             "--grid-size",
-            help="Candidate commands N of the energy curve (the paper's 15 resolve its minimum "
-            "4 times more coarsely; see bench/cfam_grid.py).",
+            help="Candidate commands N of the energy curve (the paper's 15; see "
+            "bench/cfam_grid.py for 31 and 61).",
         ),
-    ] = 61,
+    ] = 15,
     steering_balance: Annotated[
         float,
         typer.Option(

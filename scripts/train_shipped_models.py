@@ -26,10 +26,8 @@ Recipe (deterministic for a given machine and torch build):
   held-back end of the training drives is friendlier than unseen drives.
 These are also the command line's defaults, but for CFAM's learning-rate schedule:
 ``train cfam --lr-schedule constant`` and ``train sfam`` with no options train this recipe.
-  ``--calibrate-only`` redoes just this step on the shipped files, after giving the shipped
-CFAM the recipe's grid of candidate commands (61; the weights trained with the paper's 15,
-which only chose the kept epoch: the last of 5, the best by a margin of 30 %), and both
-files the speeds their training drives went at where they predate ``train`` keeping them.
+  ``--calibrate-only`` redoes just this step on the shipped files, after giving both files
+the speeds their training drives went at where they predate ``train`` keeping them.
 """
 
 from __future__ import annotations
@@ -71,17 +69,6 @@ SFAM_OPTIONS = SfamTrainOptions(
 )
 
 
-def with_grid(model: Path, size: int) -> None:
-    """Give the CFAM model file ``model`` a grid of ``size`` candidates, its weights untouched
-    (``recalibrate`` then calibrates its channels on curves over that grid)."""
-    record = load_model(model, "cfam")
-    if record["steering"]["grid_size"] == size:
-        return
-    payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
-    payload["steering"] = {**payload["steering"], "grid_size": size}
-    save_model(model, "cfam", payload)
-
-
 def with_speeds(model: Path, kind: str, logs: list[Path]) -> None:
     """Give the model file ``model`` the speeds its training ``logs`` went at (``speed``, as
     ``train`` stores them) where it has none; its weights and calibration untouched."""
@@ -117,8 +104,6 @@ def main() -> None:
             else:
                 train_sfam(sfam_training_drives(args.data), trained, SFAM_OPTIONS)
             shutil.copy(trained, shipped)
-        if name == "cfam":
-            with_grid(shipped, CFAM_OPTIONS.grid_size)
         logs = training_drives(args.data)
         with_speeds(shipped, name, logs if name == "cfam" else sfam_training_drives(args.data))
         record = recalibrate(shipped, calibration_drives(args.data), shipped)

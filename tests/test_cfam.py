@@ -133,10 +133,10 @@ def test_train_writes_a_loadable_calibrated_model(nominal_drive: Path, tmp_path:
     assert record["threshold"] == payload["threshold"] > 0
     assert 2 <= record["window"]["k"] <= record["window"]["n"] == 10
     assert record["provenance"]["logs"][0]["sha256"]
-    assert record["steering"]["grid_size"] == options.grid_size == 61
+    assert record["steering"]["grid_size"] == options.grid_size == 15
     monitor = CfamMonitor.load(out)
     energy, scores = monitor.score(np.zeros((3, 32, 32, 3), np.uint8), np.zeros(3))
-    assert energy.shape == (3, 61)
+    assert energy.shape == (3, 15)
     assert scores.deviation.shape == (3,)
     monitor.set_grid(101)
     assert monitor.score(np.zeros((1, 32, 32, 3), np.uint8), np.zeros(1))[0].shape == (1, 101)

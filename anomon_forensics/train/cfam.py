@@ -42,12 +42,10 @@ from .schedule import SCHEDULES, scheduled_rate, set_rate
 class CfamTrainOptions(TrainOptions):
     preset: str = "paper"
     epochs: int = 12
-    #: Candidates of the energy curve (the paper has 15). Only scoring and the choice of the
-    #: kept epoch read the grid, and the fast path scores 61 as fast as 15; the finer step
-    #: resolves the minimum better and lets calibration take a smaller nominal deviation
-    #: (``bench/cfam_grid.py``: frame AUROC of ``late-right`` up on all four vehicles
-    #: measured, one false alarm fewer in 100 unseen minutes).
-    grid_size: int = 61
+    #: Candidates of the energy curve, as in the paper. Only scoring and the choice of the
+    #: kept epoch read the grid; 61 raised ``late-right``'s frame AUROC a little on six
+    #: vehicles but no fewer false alarms (``bench/cfam_grid.py``), so it stays at 15.
+    grid_size: int = 15
     augment: bool = True
     #: Weight of the contrastive term on uniformly drawn commands (0 turns it off).
     contrastive: float = 1.0
