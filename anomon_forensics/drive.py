@@ -333,7 +333,8 @@ def build_plan(
                 decoded = reader.decode(message)
             except DecodeError:  # a damaged speed message: the one before holds
                 continue
-            speed = _speed_in(path, message.msgtype, decoded, speeds.topic_field, True)
+            # A topic found by its type, not named, is read leniently: NaN where it lacks the field.
+            speed = _speed_in(path, message.msgtype, decoded, speeds.topic_field, speeds.named)
             topic_speed.append((_message_time(decoded, message.log_time_ns, time_source), speed))
     if not frame_rows:
         raise LogOpenError(path, f"camera topic {camera} has no messages")

@@ -353,5 +353,6 @@ def test_a_velocity_vector_gives_its_planar_length() -> None:
     assert speed_value(message, "twist.twist.linear.y") == -4.0
     assert np.isnan(speed_value(message, "twist.twist"))  # a message, not a number
     assert np.isnan(speed_value(message, "twist.angular"))
+    assert np.isnan(speed_value({"v": {"x": "fast", "y": 0.0}}, "v"))  # not numbers
     with pytest.raises(KeyError):
         speed_value(message, "twist.angular", strict=True)

@@ -376,10 +376,10 @@ def speed_value(message: Any, field: str | None, strict: bool = False) -> float:
             raise
         return float("nan")
     planar = [_child(value, axis) for axis in ("x", "y")]
-    if _MISSING not in planar:
-        # A velocity vector (odometry's): its planar length, whichever frame it is given in.
-        value = math.hypot(*(float(v) for v in planar))
     try:
+        if _MISSING not in planar:
+            # A velocity vector (odometry's): its planar length, whichever frame it is given in.
+            return math.hypot(*(float(v) for v in planar))
         return float(value)
     except (TypeError, ValueError):
         return float("nan")
