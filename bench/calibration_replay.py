@@ -64,10 +64,12 @@ the calibration before it), ``sfam-scaled`` (SFAM on one too), ``scale-unblurred
 width, half a grid step, two or four steps either way instead of one: on a grid of 61, four
 steps are about the one step of the paper's 15); for the expected false alarms,
 ``held-out-switch`` (the tail's estimate unless the drives left out contradicted it, then
-theirs: the estimate before ``detection/held_out.py``) and ``tail-only`` (the tail's,
-whatever the drives left out raised). Each given variant runs in turn. Every channel's row
-also prints its frame AUROC and hits at 1 % FPR on each fault of its class, as ``evaluate``
-measures them.
+theirs: the estimate before ``detection/held_out.py``), ``tail-only`` (the tail's,
+whatever the drives left out raised) and ``held-out-unweighed`` (the drives left out's alarms
+counted over their minutes as they are, not weighed by their rules' levels against the
+calibrated one's: the estimate before ``alarm_rate.level_weight``). Each given variant runs
+in turn. Every channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of
+its class, as ``evaluate`` measures them.
 
 ``--fault-scores`` prints, per sensor part, the nominal calibration drives' 99th percentile
 and highest sensor score and the median score inside each unseen sensor fault: how far a
@@ -782,6 +784,7 @@ VARIANTS = (
     "scale-blur-4",
     "held-out-switch",
     "tail-only",
+    "held-out-unweighed",
     "shape-cap-1",
     "no-seen-guard",
     "before-tail-limits",
@@ -868,6 +871,8 @@ def use_variant(variant: str) -> None:
 
         command_scale.fit_scale = blurred  # type: ignore[assignment]
         calibrate.fit_scale = blurred  # type: ignore[assignment]
+    elif variant == "held-out-unweighed":  # every held-out minute counted at the rule's level
+        alarm_rate.level_weight = lambda tail, level, own_level: 1.0  # type: ignore[assignment]
     elif variant in ("held-out-switch", "tail-only"):
         alarm_rate.updated_rate = (  # type: ignore[assignment]
             held_out_switch if variant == "held-out-switch" else tail_only

@@ -274,6 +274,48 @@ def test_drives_left_out_that_alarm_raise_the_expected_rate() -> None:
     assert calm.estimate.per_hour == pytest.approx(2.0, rel=0.3)
 
 
+def test_held_out_minutes_are_weighed_by_their_rules_levels() -> None:
+    """A rule set lower than the calibrated one alarms more often: by the tail, as many times
+    as its rate over the calibrated level's; the weight is 1 where the tail cannot tell."""
+    rng = np.random.default_rng(8)
+    statistics = [cusum(nominal(rng, 12_000), 0.1) for _ in range(6)]
+    tail = fit_tail(episode_peaks(statistics, 0.0), 6 * 12_000 * INTERVAL_NS / 3.6e12)
+    assert tail.fitted
+    level = tail.level_for(1.0)
+    assert alarm_rate.level_weight(tail, level, level) == pytest.approx(1.0)
+    lower = alarm_rate.level_weight(tail, level, 0.8 * level)
+    assert lower == pytest.approx(tail.rate(0.8 * level) / tail.rate(level))
+    assert lower > 1.0 > alarm_rate.level_weight(tail, level, 1.2 * level)
+    few = fit_tail(np.array([1.0, 2.0, 3.0]), 0.1)  # too few episodes for a tail
+    assert alarm_rate.level_weight(few, 4.0, 40.0) == 1.0  # above all seen, either way
+    assert alarm_rate.level_weight(replace(tail, hours=0.0), level, level / 2) == 1.0
+
+
+def test_a_burst_left_out_counts_over_the_minutes_of_the_calibrated_rule(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The drive holding the largest burst, left out, leaves a rule set under it; its alarm is
+    counted over more minutes than the drive's own, and moves the estimate less than unweighed."""
+    rng = np.random.default_rng(6)
+    drives = [nominal(rng, 2_400) for _ in range(4)]
+    drives[1][1_000:1_010] = 3.0
+    drives[3][500:505] = 2.0
+    estimate = calibrate_channel(drives, INTERVAL_NS, 0.25).estimate
+    assert estimate.leave_one_out_alarms
+    assert estimate.leave_one_out_minutes
+    exposure = estimate.leave_one_out_exposure_minutes
+    assert exposure is not None
+    assert exposure > estimate.leave_one_out_minutes
+    monkeypatch.setattr(alarm_rate, "level_weight", lambda tail, level, own: 1.0)
+    unweighed = calibrate_channel(drives, INTERVAL_NS, 0.25).estimate
+    assert unweighed.leave_one_out_exposure_minutes == pytest.approx(
+        unweighed.leave_one_out_minutes
+    )
+    assert unweighed.leave_one_out_alarms == estimate.leave_one_out_alarms
+    assert estimate.tail_per_hour == unweighed.tail_per_hour
+    assert estimate.tail_per_hour < estimate.per_hour < unweighed.per_hour
+
+
 def test_episodes_never_span_two_drives() -> None:
     first, second = np.zeros(10), np.zeros(10)
     first[-2:] = [1.0, 2.0]

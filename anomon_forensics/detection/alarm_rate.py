@@ -22,8 +22,12 @@ leave-one-drive-out check (each drive in turn is left out, the rest calibrate, a
 are counted). The alarms of the drives left out update the tail's estimate and interval by
 Bayes' rule (``held_out.py``): they are driving the tail was not fitted on, but only minutes
 of it, so one alarm there moves a tight tail a little and a loose one more; the tail's own
-figure is kept beside the estimate. It is called supported only where a tail was fitted, its
-interval stays within :data:`SUPPORT_FACTOR` of the target, and the drives left out agree.
+figure is kept beside the estimate. Each drive's minutes are weighed by how often its own
+rule alarms against the calibrated one, by the calibrated tail (``level_weight``): left out,
+the drive that holds the largest episodes leaves a rule set under them, whose alarm on it is
+what a lower level raises, not the calibrated one. It is called supported only where a tail
+was fitted, its interval stays within :data:`SUPPORT_FACTOR` of the target, and the drives
+left out agree.
 """
 
 from __future__ import annotations
@@ -92,6 +96,11 @@ class FalseAlarmEstimate:
     #: such check, or a calibration from before the update, whose ``per_hour`` is the tail's
     #: unless the drives left out contradicted it).
     tail_per_hour: float | None = None
+    #: The drives left out's minutes weighed by how often each one's rule alarms against the
+    #: calibrated rule (``level_weight``): the driving their alarms are counted over when they
+    #: update the tail (None: no check, or a calibration from before the weighing, which
+    #: counted them over ``leave_one_out_minutes``).
+    leave_one_out_exposure_minutes: float | None = None
 
     @property
     def leave_one_out_per_hour(self) -> float | None:
@@ -106,10 +115,15 @@ class FalseAlarmEstimate:
         )
         notes = []
         if self.tail_per_hour is not None and self.leave_one_out_alarms:
+            minutes = self.leave_one_out_minutes or 0.0
+            exposure = self.leave_one_out_exposure_minutes
+            weighed = ""
+            if exposure is not None and abs(exposure - minutes) > 0.1 * minutes:
+                weighed = f", which count as {exposure:.2g} min at this rule's level"
             notes.append(
                 f"the fitted tail's {self.tail_per_hour:.2g} per hour, updated by the "
                 f"{self.leave_one_out_alarms} alarm(s) that drives left out of the calibration "
-                f"in turn raised in {self.leave_one_out_minutes or 0:.0f} min"
+                f"in turn raised in {minutes:.0f} min{weighed}"
             )
         if self.note:
             notes.append(self.note)
@@ -242,27 +256,58 @@ def _fit(
     return [_kofn_candidate(scores, k, window, per_hour, hours, floor, interval_ns) for k in ks]
 
 
+@dataclass(frozen=True)
+class _HeldOut:
+    """What the drives left out in turn raised: ``alarms`` in ``minutes`` of driving, and
+    ``exposure``: those minutes weighed by how much more often each drive's own rule alarms
+    than the calibrated one (their alarms are evidence about a rule of their own level)."""
+
+    alarms: int
+    minutes: float
+    exposure: float
+
+
+def _rule_level(rule: TriggerRule) -> float:
+    """The statistic's value a rule alarms over: a CUSUM's level, a k-of-n's threshold."""
+    return rule.level if rule.rule == "cusum" else rule.reference
+
+
+def level_weight(tail: TailFit, level: float, own_level: float) -> float:
+    """How many times as often, by ``tail``, a rule alarming over ``own_level`` alarms as one
+    alarming over ``level`` (1 where the tail cannot tell)."""
+    at_level, at_own = tail.rate(level), tail.rate(own_level)
+    if not (math.isfinite(at_level) and math.isfinite(at_own) and at_level > 0 and at_own > 0):
+        return 1.0
+    return at_own / at_level
+
+
 def _leave_one_out(
     scores: list[FloatArray],
+    best: _Candidate,
     rule: str,
-    choice: float,
     per_hour: float,
     floor: float,
     interval_ns: int,
     window: int,
-) -> tuple[int, float] | None:
-    """Alarms on each drive left out while the others calibrate, and those drives' minutes."""
+) -> _HeldOut | None:
+    """Alarms on each drive left out while the others calibrate, those drives' minutes, and
+    the minutes weighed by each rule's level against ``best``'s on ``best``'s tail: a drive
+    holding the largest episodes, left out, leaves a rule set lower than the one calibrated on
+    every drive, and what that lower rule raises says less about the calibrated one."""
     if len(scores) < 2:
         return None
-    count, frames = 0, 0
+    count, minutes, exposure = 0, 0.0, 0.0
+    level = _rule_level(best.rule)
     for index, left_out in enumerate(scores):
         rest = [s for i, s in enumerate(scores) if i != index]
         if not any(np.isfinite(s).any() for s in rest) or not np.isfinite(left_out).any():
             continue
-        (candidate,) = _fit(rest, rule, per_hour, floor, interval_ns, window, choice)
+        (candidate,) = _fit(rest, rule, per_hour, floor, interval_ns, window, best.choice)
         count += len(candidate.rule.alarm_spans(left_out))
-        frames += int(np.isfinite(left_out).sum())
-    return count, frames * interval_ns / 6e10
+        drive_minutes = int(np.isfinite(left_out).sum()) * interval_ns / 6e10
+        minutes += drive_minutes
+        exposure += drive_minutes * level_weight(best.tail, level, _rule_level(candidate.rule))
+    return _HeldOut(count, minutes, exposure)
 
 
 def calibrate_channel(
@@ -307,11 +352,11 @@ def calibrate_channel(
     if source is not None:  # the interval refits the shape as the level's was: shared
         shape_from = [episode_peaks([s], source.episode_base) for s in source.statistics]
     low, high = rate_interval(per_drive, level, shape_from=shape_from)
-    check = _leave_one_out(drives, rule, best.choice, per_hour, floor, interval_ns, window)
+    check = _leave_one_out(drives, best, rule, per_hour, floor, interval_ns, window)
     tail_rate = None
     if check is not None:
         tail_rate = expected
-        belief = updated_rate(expected, low, high, check[0], check[1] / 60.0)
+        belief = updated_rate(expected, low, high, check.alarms, check.exposure / 60.0)
         expected, low, high = belief.per_hour, belief.low, belief.high
     minutes = tail.hours * 60.0
     estimate = FalseAlarmEstimate(
@@ -322,8 +367,9 @@ def calibrate_channel(
         minutes=minutes,
         drives=len(drives),
         episodes=tail.exceedances,
-        leave_one_out_alarms=None if check is None else check[0],
-        leave_one_out_minutes=None if check is None else check[1],
+        leave_one_out_alarms=None if check is None else check.alarms,
+        leave_one_out_minutes=None if check is None else check.minutes,
+        leave_one_out_exposure_minutes=None if check is None else check.exposure,
         supported=True,
         note="",
         tail_per_hour=tail_rate,
