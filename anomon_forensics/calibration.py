@@ -31,11 +31,10 @@ from .drive import DriveOptions
 from .errors import UsageError
 from .evaluation.labels import read_truth, truth_path
 from .hashing import path_sha256
-from .models.checkpoint import check_model_output, load_model, save_model
+from .models.checkpoint import check_model_output, load_model, model_payload, save_model
 from .monitors import ANALYSED, REGISTRY, from_record
 from .pipeline import analyze_drive
 
-_HEADER = ("format", "version", "kind")
 #: Model kinds that can be calibrated: the monitors and the baselines of ``evaluate``.
 KINDS = tuple(REGISTRY)
 
@@ -145,7 +144,7 @@ def recalibrate(
     if not frames:
         raise UsageError("no frame of these drives could be scored; nothing to calibrate on")
     detection = detection_for(record, drives, false_alarms_per_hour, window)
-    new = {key: value for key, value in record.items() if key not in _HEADER}
+    new = model_payload(record)
     previous = {k: record[k] for k in ("threshold", "window", "detection") if k in record}
     new.update(legacy_fields(detection))
     new["detection"] = detection

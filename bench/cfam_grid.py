@@ -32,7 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 from generalisation import DATA  # noqa: E402
 
-from anomon_forensics.models.checkpoint import load_model, save_model  # noqa: E402
+from anomon_forensics.models.checkpoint import (  # noqa: E402
+    load_model,
+    model_payload,
+    save_model,
+)
 
 SHIPPED_DATA = ROOT / "bench" / "_data" / "shipped"
 
@@ -54,7 +58,7 @@ def with_grid(source: Path, target: Path, size: int) -> None:
     if target.is_file():
         return
     record = load_model(source, "cfam")
-    payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
+    payload = model_payload(record)
     payload["steering"] = {**payload["steering"], "grid_size": size}
     target.parent.mkdir(parents=True, exist_ok=True)
     save_model(target, "cfam", payload)

@@ -41,7 +41,7 @@ import numpy as np
 from anomon_forensics.allocator import keep_freed_memory
 from anomon_forensics.calibration import describe, recalibrate
 from anomon_forensics.drive import open_drive
-from anomon_forensics.models.checkpoint import load_model, save_model
+from anomon_forensics.models.checkpoint import load_model, model_payload, save_model
 from anomon_forensics.shipped import (
     CFAM,
     SFAM,
@@ -83,8 +83,7 @@ def with_speeds(model: Path, kind: str, logs: list[Path]) -> None:
                 speeds.append(plan.speed[np.isfinite(plan.steering) & ~plan.standing])
     span = speed_span(np.concatenate(speeds) if speeds else None)
     if span:
-        payload = {k: v for k, v in record.items() if k not in ("format", "version", "kind")}
-        save_model(model, kind, {**payload, **span})
+        save_model(model, kind, {**model_payload(record), **span})
 
 
 def main() -> None:

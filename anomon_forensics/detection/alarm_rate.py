@@ -340,7 +340,7 @@ def calibrate_channel(
 
     best = min(candidates, key=preference)
     sensitivity = _sensitivity(best.rule, frames_per_horizon)
-    level = best.rule.level if rule == "cusum" else best.rule.reference
+    level = _rule_level(best.rule)
     tail = best.tail
     expected = tail.rate(level)
     per_drive = [

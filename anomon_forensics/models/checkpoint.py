@@ -48,6 +48,10 @@ def _check_plain(value: Any, where: str) -> None:
     raise TypeError(f"{where} is a {type(value).__name__}, not a tensor or plain value")
 
 
+#: The keys :func:`save_model` adds to a payload.
+HEADER = ("format", "version", "kind")
+
+
 def save_model(path: Path, kind: str, payload: dict[str, Any]) -> None:
     """Write a model file atomically (a temporary file renamed into place)."""
     record = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "kind": kind, **payload}
@@ -98,3 +102,9 @@ def load_model(path: Path | str, kind: str | tuple[str, ...]) -> dict[str, Any]:
             path, f"a {record.get('kind')} model, not a {' or '.join(kinds)} model"
         )
     return record
+
+
+def model_payload(record: dict[str, Any]) -> dict[str, Any]:
+    """A loaded model ``record`` without the :data:`HEADER` :func:`save_model` adds: what to
+    give it again to write the model with changes."""
+    return {key: value for key, value in record.items() if key not in HEADER}
