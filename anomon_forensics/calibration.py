@@ -198,5 +198,6 @@ def describe(record: dict[str, Any]) -> list[str]:
             continue
         scaled = channel == "deviation" and stored_command_scale(record) is not None
         unit = " (a share of nominal commands)" if scaled else ""
-        lines.append(f"{channel}: {rule.describe()}{unit}; {estimate.sentence()}")
+        steady = f", {rule.steady_text(rule.interval_ns)}" if rule.interval_ns else ""
+        lines.append(f"{channel}: {rule.describe()}{unit}{steady}; {estimate.sentence()}")
     return lines

@@ -167,8 +167,12 @@ def test_the_channel_triggers_on_the_scaled_deviation_where_the_model_has_a_scal
 
 def test_calibrate_says_the_deviation_rule_is_on_the_command_scale() -> None:
     recorded, best, deviations = drives(np.random.default_rng(8))
-    scaled = describe({"detection": scaled_section(recorded, best, deviations)})
+    section = scaled_section(recorded, best, deviations)
+    scaled = describe({"detection": section})
     assert scaled[0].startswith("deviation: CUSUM")
     assert "(a share of nominal commands)" in scaled[0]
+    # what alarms within a second is the sensitivity the rule was chosen by
+    within_1s = section["deviation"]["cusum"]["sensitivity"]
+    assert f"alarms on a steady score of {within_1s:.3g} within 1 s, of " in scaled[0]
     plain = calibrate_monitor(deviations, None, INTERVAL_NS, 1.0, floor=0.3)
     assert "share of nominal commands" not in describe({"detection": plain})[0]

@@ -139,6 +139,41 @@ def test_cusum_gathers_evidence_at_the_same_rate_per_second_at_any_frame_rate() 
     assert (first_slow + 1) * 0.2 == pytest.approx((first_fast + 1) * 0.05)
 
 
+def first_alarm(rule: TriggerRule, steady: float, frames: int) -> int | None:
+    """The frame a steady score first raises ``rule``'s alarm within ``frames`` frames."""
+    fired = np.flatnonzero(rule.fires(np.full(frames, steady)))
+    return int(fired[0]) if fired.size else None
+
+
+@pytest.mark.parametrize(
+    "rule",
+    [
+        TriggerRule("cusum", 0.1, 4.0, interval_ns=INTERVAL_NS),
+        TriggerRule("cusum", 11.5, 17.7, interval_ns=200_000_000).at_interval(INTERVAL_NS),
+        TriggerRule("k-of-n", 0.3, k=4, n=10, interval_ns=INTERVAL_NS),
+    ],
+)
+def test_the_steady_score_is_the_weakest_that_alarms_within_its_time(rule: TriggerRule) -> None:
+    for frames in (1, 5, 20, 40):
+        steady = rule.steady_score(frames)
+        if not np.isfinite(steady):  # k-of-n: its k frames do not fit
+            assert frames < rule.k
+            assert first_alarm(rule, 1e9, frames) is None
+            continue
+        hit = first_alarm(rule, steady * (1 + 1e-9), frames)
+        assert hit is not None
+        assert hit < frames
+        assert first_alarm(rule, steady * (1 - 1e-6), frames) is None
+    # 20 frames of 50 ms: the same steady score within one second, said in words
+    assert f"of {rule.steady_score(20):.3g} within 1 s" in rule.steady_text(INTERVAL_NS)
+
+
+def test_a_k_of_n_rule_whose_k_frames_take_longer_sees_no_steady_score_that_soon() -> None:
+    rule = TriggerRule("k-of-n", 0.3, k=30, n=40, interval_ns=INTERVAL_NS)
+    assert rule.steady_score(20) == np.inf
+    assert rule.steady_score(30) == 0.3
+
+
 def test_gpd_fit_recovers_the_parameters() -> None:
     rng = np.random.default_rng(2)
     for shape, scale in ((0.0, 1.0), (0.3, 2.0), (-0.2, 1.0)):

@@ -226,9 +226,7 @@ def _hours(score: FloatArray, interval_ns: int) -> float:
 
 
 def _sensitivity(rule: TriggerRule, frames_per_horizon: float) -> float:
-    if rule.rule == "cusum":
-        return rule.reference * (1.0 + rule.level / max(frames_per_horizon, 1.0))
-    return rule.reference if rule.k <= max(frames_per_horizon, 1.0) else math.inf
+    return rule.steady_score(frames_per_horizon)
 
 
 def _fit(

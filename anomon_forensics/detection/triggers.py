@@ -22,7 +22,7 @@ Unscored frames (NaN) add no evidence: they count as a score of zero.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
@@ -146,6 +146,23 @@ class TriggerRule:
         """The alarms it raises on ``score (F,)``, each from the start of its evidence to its
         last fired frame (:func:`alarm_runs`)."""
         return alarm_runs(self.fires(score), partial(self.onset, score))
+
+    def steady_score(self, frames: float) -> float:
+        """The smallest score that, held steady, raises the alarm within ``frames`` frames
+        (at least one): the weakest persistent fault the rule sees that soon. A score just
+        over the reference for k-of-n, if its ``k`` frames fit (inf where they do not)."""
+        frames = max(frames, 1.0)
+        if self.rule == "cusum":
+            return self.reference * (1.0 + self.level / (self.gain * frames))
+        return self.reference if self.k <= frames else math.inf
+
+    def steady_text(self, interval_ns: int, seconds: Sequence[float] = (1.0, 2.0)) -> str:
+        """:meth:`steady_score` within each of ``seconds`` on frames ``interval_ns`` apart,
+        in words: "alarms on a steady score of 0.36 within 1 s, of 0.24 within 2 s"."""
+        parts = [
+            f"of {self.steady_score(s * 1e9 / interval_ns):.3g} within {s:g} s" for s in seconds
+        ]
+        return "alarms on a steady score " + ", ".join(parts)
 
     def at_interval(self, analysed_ns: int | None) -> TriggerRule:
         """The same rule for frames ``analysed_ns`` apart: the same span of time."""

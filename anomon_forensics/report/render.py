@@ -102,7 +102,9 @@ def build_summary(
             "threshold": float(channel.threshold),
             "score_unit": channel.score_unit,
             "trigger": [r.as_dict() for r in rules],
-            "trigger_text": "; ".join(r.describe() for r in rules),
+            "trigger_text": "; ".join(
+                f"{r.describe()} ({r.steady_text(analysis.frame_interval_ns)})" for r in rules
+            ),
         }
     return finite_json(
         {
