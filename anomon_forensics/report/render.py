@@ -28,7 +28,7 @@ from anomon_forensics.detection.channels import (
     sensor_detail,
 )
 from anomon_forensics.detection.coverage import beyond_range
-from anomon_forensics.detection.triggers import alarm_runs
+from anomon_forensics.detection.triggers import TriggerRule, alarm_runs
 from anomon_forensics.folders import writing_folder
 from anomon_forensics.times import utc_iso
 
@@ -102,9 +102,7 @@ def build_summary(
             "threshold": float(channel.threshold),
             "score_unit": channel.score_unit,
             "trigger": [r.as_dict() for r in rules],
-            "trigger_text": "; ".join(
-                f"{r.describe()} ({r.steady_text(analysis.frame_interval_ns)})" for r in rules
-            ),
+            "trigger_text": "; ".join(_trigger_text(r, analysis.frame_interval_ns) for r in rules),
         }
     return finite_json(
         {
@@ -149,6 +147,14 @@ def build_summary(
             "command": command,
         }
     )
+
+
+def _trigger_text(rule: TriggerRule, interval_ns: int) -> str:
+    """A rule in words, with the weakest steady score it raises within 1 and 2 s on these
+    frames (none where the log gives no frame interval)."""
+    if interval_ns <= 0:
+        return rule.describe()
+    return f"{rule.describe()} ({rule.steady_text(interval_ns)})"
 
 
 def _known_fault(fault: dict[str, Any], first_ns: int) -> dict[str, Any]:
