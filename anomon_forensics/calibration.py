@@ -188,7 +188,7 @@ def detection_for(
 def describe(record: dict[str, Any]) -> list[str]:
     """One line per channel: its trigger (on which scale, for a deviation on the nominal
     commands' scale) and what it expects on nominal driving."""
-    from .detection.calibrate import stored_command_scale, stored_rule
+    from .detection.calibrate import grid_span, stored_command_scale, stored_rule
 
     lines = []
     for channel in ("deviation", "sensor"):
@@ -198,6 +198,9 @@ def describe(record: dict[str, Any]) -> list[str]:
             continue
         scaled = channel == "deviation" and stored_command_scale(record) is not None
         unit = " (a share of nominal commands)" if scaled else ""
+        if channel == "deviation" and not scaled and "grid_size" in record.get("steering", {}):
+            # steering units say little alone: what a steady score below is set against
+            unit = f" (steering units; the candidates span {grid_span(record):.3g})"
         steady = f", {rule.steady_text(rule.interval_ns)}" if rule.interval_ns else ""
         lines.append(f"{channel}: {rule.describe()}{unit}{steady}; {estimate.sentence()}")
     return lines

@@ -176,3 +176,7 @@ def test_calibrate_says_the_deviation_rule_is_on_the_command_scale() -> None:
     assert f"alarms on a steady score of {within_1s:.3g} within 1 s, of " in scaled[0]
     plain = calibrate_monitor(deviations, None, INTERVAL_NS, 1.0, floor=0.3)
     assert "share of nominal commands" not in describe({"detection": plain})[0]
+    # in steering units, set against the span of the monitor's candidates
+    steering = {"low": -0.3, "high": 0.3, "grid_size": 15}
+    in_units = describe({"detection": plain, "steering": steering})[0]
+    assert "(steering units; the candidates span 0.6), alarms on a steady score of" in in_units
