@@ -66,6 +66,7 @@ def test_nominal_stays_in_lane_with_no_fault(drives: dict[str, Any]) -> None:
     assert truth["monitors"] == []
     assert np.abs(f["lateral_offset_m"]).max() < 0.5
     np.testing.assert_array_equal(f["recorded"], f["executed"])
+    np.testing.assert_array_equal(f["recorded"], f["intended"])  # no controller fault
     assert (f["curvature"] > 0.005).any() or (f["curvature"] < -0.005).any()
 
 
@@ -81,6 +82,10 @@ def test_late_right_holds_straight_into_a_right_bend_and_leaves_the_lane(
     assert np.abs(f["lateral_offset_m"][before]).max() < 0.85
     assert f["lateral_offset_m"][inside].max() > 1.0  # drifted left, out of its lane
     np.testing.assert_array_equal(f["recorded"], f["executed"])  # a controller fault
+    # the nominal controller would have turned right, ever harder as the car drifted
+    np.testing.assert_array_equal(f["recorded"][before], f["intended"][before])
+    assert np.all(f["intended"][inside][5:] < -0.05)
+    assert f["intended"][inside][-1] < f["intended"][inside][5]
     assert truth["monitors"] == ["cfam"]
 
 

@@ -144,6 +144,9 @@ class SimConfig:
 class FrameTruth:
     stamp_ns: list[int] = field(default_factory=list)
     recorded: list[float] = field(default_factory=list)
+    #: What the nominal controller commanded in the same state, before any controller fault
+    #: (dither included): the command a controller-fault monitor should find.
+    intended: list[float] = field(default_factory=list)
     executed: list[float] = field(default_factory=list)
     wheel: list[float] = field(default_factory=list)
     lateral_offset_m: list[float] = field(default_factory=list)
@@ -438,6 +441,7 @@ def _run(
     stop = Stop(max(0.0, (config.seconds - config.stop_s) / 2 - braking_s), config.stop_s)
     now = 0.0
     published = 0.0
+    intended = 0.0
     executed = 0.0
     frozen: np.ndarray | None = None
     encode = [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality]
@@ -452,8 +456,8 @@ def _run(
         faults.update(t, s_now, state.wheel_angle / vehicle.max_wheel_angle_rad)
         stamp_ns = T0_NS + round(t * 1e9)
         if kind == "steering":
-            good = dither.command(t, controller.command(state, road, vehicle))
-            published = faults.controller_output(t, good)
+            intended = dither.command(t, controller.command(state, road, vehicle))
+            published = faults.controller_output(t, intended)
             executed = faults.actuator(t, published)
             message = {
                 "header": {"stamp": stamp(stamp_ns), "frame_id": "base_link"},
@@ -488,6 +492,7 @@ def _run(
         writer.write(camera_topic, stamp_ns + 4_000_000, {"header": header, **body})
         truth.stamp_ns.append(stamp_ns)
         truth.recorded.append(published)
+        truth.intended.append(intended)
         truth.executed.append(executed * faults.grip_at(t))
         truth.wheel.append(state.wheel_angle / vehicle.max_wheel_angle_rad)
         truth.lateral_offset_m.append(lateral - vehicle.lane_offset_m)
