@@ -10,8 +10,9 @@
                                                   sensor-detail-both-sides steering-units
                                                   sfam-scaled scale-unblurred scale-blur-0.5
                                                   scale-blur-2 scale-blur-4 held-out-switch
-                                                  tail-only
-                                                  hold-0.5 change-one-step]
+                                                  tail-only held-out-unweighed
+                                                  hold-0.5 change-one-step no-lead
+                                                  cfam-horizon-0.5]
                                        [--fault-scores]
                                        [--folds [--fold-minutes 8]] [--latency-cost]
 
@@ -67,9 +68,11 @@ steps are about the one step of the paper's 15); for the expected false alarms,
 theirs: the estimate before ``detection/held_out.py``), ``tail-only`` (the tail's,
 whatever the drives left out raised) and ``held-out-unweighed`` (the drives left out's alarms
 counted over their minutes as they are, not weighed by their rules' levels against the
-calibrated one's: the estimate before ``alarm_rate.level_weight``). Each given variant runs
-in turn. Every channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of
-its class, as ``evaluate`` measures them.
+calibrated one's: the estimate before ``alarm_rate.level_weight``); ``cfam-horizon-0.5``
+(CFAM's deviation rules ranked by the weakest steady score alarming within 0.5 s, the
+controller faults' latency target, instead of 1 s). Each given variant runs in turn. Every
+channel's row also prints its frame AUROC and hits at 1 % FPR on each fault of its class, as
+``evaluate`` measures them.
 
 ``--fault-scores`` prints, per sensor part, the nominal calibration drives' 99th percentile
 and highest sensor score and the median score inside each unseen sensor fault: how far a
@@ -791,6 +794,7 @@ VARIANTS = (
     "hold-0.5",
     "change-one-step",
     "no-lead",
+    "cfam-horizon-0.5",
 )
 
 
@@ -884,6 +888,19 @@ def use_variant(variant: str) -> None:
         sensor.SIDES = np.where(np.array(sensor.FEATURES) == "detail", 0.0, sensor.SIDES)
     elif variant == "shape-median":
         alarm_rate._shape_source = median_shape_source  # type: ignore[assignment]
+    elif variant == "cfam-horizon-0.5":  # CFAM's rules ranked by what alarms within 0.5 s
+        channel = alarm_rate.calibrate_channel
+
+        def controller_horizon(*args: Any, **kwargs: Any) -> Any:
+            if kwargs.get("floor") != calibrate.SCALED_FLOOR:  # not a command-scaled deviation
+                return channel(*args, **kwargs)
+            alarm_rate.HORIZON_S = 0.5
+            try:
+                return channel(*args, **kwargs)
+            finally:
+                alarm_rate.HORIZON_S = 1.0
+
+        calibrate.calibrate_channel = controller_horizon  # type: ignore[assignment]
     elif variant == "deviation-high-references" or variant.startswith("sensor-"):
         channel = alarm_rate.calibrate_channel
         sensor_side = variant.startswith("sensor-")
