@@ -302,7 +302,7 @@ def markdown(figures: list[dict[str, Any]]) -> str:
         "## Generalisation",
         "",
         "Reproduce with `python bench/generalisation.py --variants VEHICLE --nominal-minutes "
-        "32` (the truck with the default 16; `--collect-only` rewrites the table "
+        "32` (`--collect-only` rewrites the table "
         "from what the runs left). The truck was added after every detection setting had been "
         "chosen; only the tail's limits of `detection/tail.py` were changed since because of "
         "what it showed. "
