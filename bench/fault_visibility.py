@@ -184,14 +184,14 @@ def truth_files(vehicle: str, monitor: Monitor, folder: Path) -> list[dict[str, 
             again = SIMULATED / vehicle / log.name
             if not again.is_file():
                 again.parent.mkdir(parents=True, exist_ok=True)
-                variant = None if vehicle == "shipped" else vehicle
-                config = SimConfig(
-                    scenario=str(truth["scenario"]),
-                    seed=int(truth["seed"]),
-                    seconds=float(truth["config"]["seconds"]),
-                    **({} if variant is None else {"vehicle": variant}),
-                )
-                simulate(again, config)
+                settings: dict[str, Any] = {
+                    "scenario": str(truth["scenario"]),
+                    "seed": int(truth["seed"]),
+                    "seconds": float(truth["config"]["seconds"]),
+                }
+                if vehicle != "shipped":  # the default vehicle is SimConfig's own
+                    settings["vehicle"] = vehicle
+                simulate(again, SimConfig(**settings))
             simulated = json.loads(Path(f"{again}.truth.json").read_text())
             if simulated["frames"]["recorded"] != truth["frames"]["recorded"]:
                 raise SystemExit(f"{again} is not the drive {log} was: the simulator changed")
